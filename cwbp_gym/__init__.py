@@ -1,0 +1,33 @@
+"""cwbp_gym: the G1 robot model, confined-space testbeds, the reference-plan dataset format
+and the `G1ConfinedTrack-*` Gymnasium environments.
+
+Importing the package registers the environments and does no other work.
+"""
+
+from __future__ import annotations
+
+import os as _os
+
+# Offscreen rendering: EGL works on machines with Mesa and on GPUs; users may override.
+_os.environ.setdefault("MUJOCO_GL", "egl")
+
+from cwbp_gym.errors import (  # noqa: E402
+    CwbpError,
+    DatasetError,
+    MissingDependencyError,
+    PlanInfeasible,
+    RegistryError,
+    RobotModelError,
+)
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "CwbpError",
+    "DatasetError",
+    "MissingDependencyError",
+    "PlanInfeasible",
+    "RegistryError",
+    "RobotModelError",
+    "__version__",
+]
