@@ -11,7 +11,7 @@ import os as _os
 # Offscreen rendering: EGL works on machines with Mesa and on GPUs; users may override.
 _os.environ.setdefault("MUJOCO_GL", "egl")
 
-from cwbp_gym.errors import (  # noqa: E402
+from cwbp_gym.errors import (
     CwbpError,
     DatasetError,
     MissingDependencyError,
