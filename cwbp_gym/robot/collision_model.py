@@ -105,8 +105,9 @@ def _with_mirrors(prims: tuple[Primitive, ...]) -> tuple[Primitive, ...]:
 _PROXY = _with_mirrors(
     (
         # Torso capsule about the torso frame, covering the torso mesh (r_max = 0.118).
-        Capsule(name="torso", parent="torso", a=(0.005, 0.0, 0.06), b=(0.005, 0.0, 0.22),
-                radius=0.118),
+        Capsule(
+            name="torso", parent="torso", a=(0.005, 0.0, 0.06), b=(0.005, 0.0, 0.22), radius=0.118
+        ),
         # Palm sphere enclosing the rubber hand (r_max = 0.078 about the palm centre).
         Sphere(name="left_palm", parent="left_palm", centre=(0.0, -0.002, 0.0), radius=0.079),
         # Knee sphere about the knee joint (the knee cap and the top of the shin).
@@ -114,52 +115,95 @@ _PROXY = _with_mirrors(
         # Ankle sphere about the foot's centre (99 % of the foot mesh, r_max = 0.108).
         Sphere(name="left_ankle", parent="left_foot", centre=(0.0, 0.0, 0.03), radius=0.107),
     )
-)  # fmt: skip
+)
 
 PROXY_SET = CollisionSet(
     name="proxy",
     attach="frame",
     primitives=_PROXY,
     self_pairs=(
-        ("torso", "left_palm"), ("torso", "right_palm"),
-        ("torso", "left_knee"), ("torso", "right_knee"),
+        ("torso", "left_palm"),
+        ("torso", "right_palm"),
+        ("torso", "left_knee"),
+        ("torso", "right_knee"),
         ("left_palm", "right_palm"),
-        ("left_palm", "left_knee"), ("right_palm", "right_knee"),
-        ("left_palm", "right_knee"), ("right_palm", "left_knee"),
-        ("left_knee", "right_knee"), ("left_ankle", "right_ankle"),
-        ("left_knee", "right_ankle"), ("right_knee", "left_ankle"),
+        ("left_palm", "left_knee"),
+        ("right_palm", "right_knee"),
+        ("left_palm", "right_knee"),
+        ("right_palm", "left_knee"),
+        ("left_knee", "right_knee"),
+        ("left_ankle", "right_ankle"),
+        ("left_knee", "right_ankle"),
+        ("right_knee", "left_ankle"),
     ),
-)  # fmt: skip
+)
 
 # --- Stage 3 refined bodies (Fig. 4b) --------------------------------------------------
 _TRUNK = (
-    Box(name="pelvis", parent="pelvis", centre=(0.0017, 0.0, -0.0749), half=(0.0598, 0.0679, 0.0775)),
-    Capsule(name="torso", parent="torso_link", a=(0.005, 0.0, 0.06), b=(0.005, 0.0, 0.22),
-            radius=0.118),
-    Capsule(name="head", parent="torso_link", a=(0.004, 0.0, 0.39), b=(0.004, 0.0, 0.47),
-            radius=0.09),
-)  # fmt: skip
+    Box(
+        name="pelvis", parent="pelvis", centre=(0.0017, 0.0, -0.0749), half=(0.0598, 0.0679, 0.0775)
+    ),
+    Capsule(
+        name="torso", parent="torso_link", a=(0.005, 0.0, 0.06), b=(0.005, 0.0, 0.22), radius=0.118
+    ),
+    Capsule(
+        name="head", parent="torso_link", a=(0.004, 0.0, 0.39), b=(0.004, 0.0, 0.47), radius=0.09
+    ),
+)
 _LEFT_LEG = (
-    Capsule(name="left_hip", parent="left_hip_roll_link", a=(0.025, 0.0, -0.08),
-            b=(0.025, 0.0, 0.0), radius=0.072),
-    Capsule(name="left_thigh", parent="left_hip_yaw_link", a=(-0.01, 0.0, -0.03),
-            b=(-0.075, 0.0, -0.18), radius=0.072),
+    Capsule(
+        name="left_hip",
+        parent="left_hip_roll_link",
+        a=(0.025, 0.0, -0.08),
+        b=(0.025, 0.0, 0.0),
+        radius=0.072,
+    ),
+    Capsule(
+        name="left_thigh",
+        parent="left_hip_yaw_link",
+        a=(-0.01, 0.0, -0.03),
+        b=(-0.075, 0.0, -0.18),
+        radius=0.072,
+    ),
     # Shin: 99th percentile (r_max = 0.079 is a single ridge of the knee cap).
-    Capsule(name="left_shin", parent="left_knee_link", a=(0.0, 0.0, -0.03),
-            b=(0.0, 0.0, -0.27), radius=0.074),
-    Box(name="left_foot", parent="left_ankle_roll_link", centre=(0.0383, 0.0, -0.0058),
-        half=(0.1041, 0.0379, 0.0296)),
-)  # fmt: skip
+    Capsule(
+        name="left_shin",
+        parent="left_knee_link",
+        a=(0.0, 0.0, -0.03),
+        b=(0.0, 0.0, -0.27),
+        radius=0.074,
+    ),
+    Box(
+        name="left_foot",
+        parent="left_ankle_roll_link",
+        centre=(0.0383, 0.0, -0.0058),
+        half=(0.1041, 0.0379, 0.0296),
+    ),
+)
 _LEFT_ARM = (
-    Capsule(name="left_upper_arm", parent="left_shoulder_yaw_link", a=(0.0, 0.0, 0.0),
-            b=(0.01, 0.0, -0.08), radius=0.049),
-    Capsule(name="left_forearm", parent="left_elbow_link", a=(0.0, 0.0, -0.01),
-            b=(0.1, 0.0, -0.01), radius=0.047),
-    Capsule(name="left_wrist", parent="left_wrist_roll_link", a=(0.0, 0.0, 0.0),
-            b=(0.03, 0.0, 0.0), radius=0.043),
-    Sphere(name="left_hand", parent="left_rubber_hand", centre=(0.066, -0.014, 0.01),
-           radius=0.078),
-)  # fmt: skip
+    Capsule(
+        name="left_upper_arm",
+        parent="left_shoulder_yaw_link",
+        a=(0.0, 0.0, 0.0),
+        b=(0.01, 0.0, -0.08),
+        radius=0.049,
+    ),
+    Capsule(
+        name="left_forearm",
+        parent="left_elbow_link",
+        a=(0.0, 0.0, -0.01),
+        b=(0.1, 0.0, -0.01),
+        radius=0.047,
+    ),
+    Capsule(
+        name="left_wrist",
+        parent="left_wrist_roll_link",
+        a=(0.0, 0.0, 0.0),
+        b=(0.03, 0.0, 0.0),
+        radius=0.043,
+    ),
+    Sphere(name="left_hand", parent="left_rubber_hand", centre=(0.066, -0.014, 0.01), radius=0.078),
+)
 
 
 def _refined_pairs() -> tuple[tuple[str, str], ...]:

@@ -47,18 +47,36 @@ _URDF_MESH_PREFIX = "package://example-robot-data/robots/g1_description/meshes/"
 
 #: The 29 revolute joints in URDF (= Pinocchio = MuJoCo) tree order.
 JOINT_NAMES: tuple[str, ...] = (
-    "left_hip_pitch_joint", "left_hip_roll_joint", "left_hip_yaw_joint",
-    "left_knee_joint", "left_ankle_pitch_joint", "left_ankle_roll_joint",
-    "right_hip_pitch_joint", "right_hip_roll_joint", "right_hip_yaw_joint",
-    "right_knee_joint", "right_ankle_pitch_joint", "right_ankle_roll_joint",
-    "waist_yaw_joint", "waist_roll_joint", "waist_pitch_joint",
-    "left_shoulder_pitch_joint", "left_shoulder_roll_joint", "left_shoulder_yaw_joint",
-    "left_elbow_joint", "left_wrist_roll_joint", "left_wrist_pitch_joint",
+    "left_hip_pitch_joint",
+    "left_hip_roll_joint",
+    "left_hip_yaw_joint",
+    "left_knee_joint",
+    "left_ankle_pitch_joint",
+    "left_ankle_roll_joint",
+    "right_hip_pitch_joint",
+    "right_hip_roll_joint",
+    "right_hip_yaw_joint",
+    "right_knee_joint",
+    "right_ankle_pitch_joint",
+    "right_ankle_roll_joint",
+    "waist_yaw_joint",
+    "waist_roll_joint",
+    "waist_pitch_joint",
+    "left_shoulder_pitch_joint",
+    "left_shoulder_roll_joint",
+    "left_shoulder_yaw_joint",
+    "left_elbow_joint",
+    "left_wrist_roll_joint",
+    "left_wrist_pitch_joint",
     "left_wrist_yaw_joint",
-    "right_shoulder_pitch_joint", "right_shoulder_roll_joint", "right_shoulder_yaw_joint",
-    "right_elbow_joint", "right_wrist_roll_joint", "right_wrist_pitch_joint",
+    "right_shoulder_pitch_joint",
+    "right_shoulder_roll_joint",
+    "right_shoulder_yaw_joint",
+    "right_elbow_joint",
+    "right_wrist_roll_joint",
+    "right_wrist_pitch_joint",
     "right_wrist_yaw_joint",
-)  # fmt: skip
+)
 
 #: The paper's 27-DoF model locks waist roll and waist pitch (at 0 rad).
 DEFAULT_LOCKED_JOINTS: tuple[str, ...] = ("waist_roll_joint", "waist_pitch_joint")
@@ -132,13 +150,19 @@ PALM_FRAMES: tuple[str, ...] = ("left_palm", "right_palm")
 #: Nominal standing posture [rad]: knees slightly bent, arms slightly abducted
 #: (unlisted joints are 0). Soles are flat and level in this posture.
 STANDING_JOINT_POSITIONS: dict[str, float] = {
-    "left_hip_pitch_joint": -0.20, "left_knee_joint": 0.42, "left_ankle_pitch_joint": -0.22,
-    "right_hip_pitch_joint": -0.20, "right_knee_joint": 0.42, "right_ankle_pitch_joint": -0.22,
-    "left_shoulder_pitch_joint": 0.20, "left_shoulder_roll_joint": 0.20,
+    "left_hip_pitch_joint": -0.20,
+    "left_knee_joint": 0.42,
+    "left_ankle_pitch_joint": -0.22,
+    "right_hip_pitch_joint": -0.20,
+    "right_knee_joint": 0.42,
+    "right_ankle_pitch_joint": -0.22,
+    "left_shoulder_pitch_joint": 0.20,
+    "left_shoulder_roll_joint": 0.20,
     "left_elbow_joint": 0.60,
-    "right_shoulder_pitch_joint": 0.20, "right_shoulder_roll_joint": -0.20,
+    "right_shoulder_pitch_joint": 0.20,
+    "right_shoulder_roll_joint": -0.20,
     "right_elbow_joint": 0.60,
-}  # fmt: skip
+}
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -57,9 +57,11 @@ def add_primitive_geom(body: mujoco.MjsBody, p: Primitive, *, rgba: tuple = (0.9
 def add_floor(spec: mujoco.MjSpec, *, friction: float = 0.8) -> None:
     """A ground plane at z = 0 that collides with the robot."""
     floor = spec.worldbody.add_geom(
-        name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0.0, 0.0, 0.05],
+        name="floor",
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[0.0, 0.0, 0.05],
         rgba=[0.55, 0.6, 0.65, 1.0],
-    )  # fmt: skip
+    )
     floor.contype, floor.conaffinity, floor.priority = ENV_CONTYPE, ENV_CONAFFINITY, ENV_PRIORITY
     floor.friction = [friction, 0.005, 0.0001]
 
@@ -75,8 +77,9 @@ def build_mujoco_spec(
     Scenes (testbeds) add their geometry to the returned spec before compiling.
     """
     actuated = g1.actuated_joints(locked)
-    text = g1.urdf_text().replace("<robot name=\"g1_29dof_rev_1_0\">",
-                                  "<robot name=\"g1\">" + _COMPILER_BLOCK, 1)  # fmt: skip
+    text = g1.urdf_text().replace(
+        '<robot name="g1_29dof_rev_1_0">', '<robot name="g1">' + _COMPILER_BLOCK, 1
+    )
     spec = mujoco.MjSpec.from_string(text)
     spec.modelname = "g1"
 
@@ -97,8 +100,9 @@ def build_mujoco_spec(
         joint.armature = js.armature
         joint.limited = mujoco.mjtLimited.mjLIMITED_TRUE
         joint.range = [js.lower, js.upper]
-        act = spec.add_actuator(name=name.removesuffix("_joint"), target=name,
-                                trntype=mujoco.mjtTrn.mjTRN_JOINT)  # fmt: skip
+        act = spec.add_actuator(
+            name=name.removesuffix("_joint"), target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT
+        )
         act.set_to_position(kp=js.kp, kv=js.kd)
         act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
         act.forcerange = [-js.effort, js.effort]
@@ -107,13 +111,20 @@ def build_mujoco_spec(
     for prim in REFINED_SET.primitives:
         add_primitive_geom(spec.body(prim.parent), prim)
     for frame in g1.PLANNING_FRAMES.values():
-        spec.body(frame.link).add_site(name=frame.name, pos=list(frame.offset),
-                                       size=[0.015, 0, 0], rgba=[0.1, 0.8, 0.2, 1], group=4)  # fmt: skip
+        spec.body(frame.link).add_site(
+            name=frame.name,
+            pos=list(frame.offset),
+            size=[0.015, 0, 0],
+            rgba=[0.1, 0.8, 0.2, 1],
+            group=4,
+        )
 
     spec.body(g1.ROOT_BODY).add_camera(
-        name="track", mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM,
-        pos=[2.2, -2.2, 0.6], xyaxes=[1, 1, 0, -0.3, 0.3, 1.2],
-    )  # fmt: skip
+        name="track",
+        mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM,
+        pos=[2.2, -2.2, 0.6],
+        xyaxes=[1, 1, 0, -0.3, 0.3, 1.2],
+    )
     spec.worldbody.add_light(name="key", pos=[0, 0, 4], dir=[0, 0, -1], castshadow=False)
     spec.visual.global_.offwidth, spec.visual.global_.offheight = 1280, 960
 

@@ -55,7 +55,7 @@ def build_pinocchio_model(locked: tuple[str, ...] = g1.DEFAULT_LOCKED_JOINTS) ->
                 model.getFrameId(frame.link),
                 placement,
                 pin.FrameType.OP_FRAME,
-            )  # fmt: skip
+            )
         )
     return model
 
@@ -79,8 +79,7 @@ def build_collision_model(model: Any, collision_set: CollisionSet = REFINED_SET)
 
     geom_model = pin.GeometryModel()
     for p in collision_set.primitives:
-        parent_name = p.parent if collision_set.attach == "link" else p.parent
-        frame_id = model.getFrameId(parent_name)
+        frame_id = model.getFrameId(p.parent)  # a link or a planning frame
         frame = model.frames[frame_id]
         if isinstance(p, Sphere):
             shape, local = coal.Sphere(p.radius), pin.SE3(np.eye(3), np.asarray(p.centre))
