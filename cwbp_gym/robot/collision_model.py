@@ -147,7 +147,7 @@ _TRUNK = (
         name="torso", parent="torso_link", a=(0.005, 0.0, 0.06), b=(0.005, 0.0, 0.22), radius=0.118
     ),
     Capsule(
-        name="head", parent="torso_link", a=(0.004, 0.0, 0.39), b=(0.004, 0.0, 0.47), radius=0.09
+        name="head", parent="torso_link", a=(0.004, 0.0, 0.39), b=(0.004, 0.0, 0.47), radius=0.081
     ),
 )
 _LEFT_LEG = (

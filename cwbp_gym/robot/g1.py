@@ -21,10 +21,18 @@ N5020-16   (16:1)     0.003609725         shoulders, elbow, wrist roll
 W4010-25   (25:1)     0.00425             wrist pitch, wrist yaw
 ====================  ==================  =====================================
 
-PD gains follow the same sources' rule: each joint is a critically-over-damped
-second-order system of natural frequency ω = 2π·10 rad/s and damping ratio
-ζ = 2 about its reflected inertia, ``kp = I_a ω²`` [N m/rad], ``kd = 2 ζ I_a ω``
-[N m s/rad]. Torque limits are the URDF ``effort`` limits [N m].
+PD gains follow the same sources' rule: each joint is an over-damped second-order
+system of natural frequency ω and damping ratio ζ = 2 about its reflected inertia,
+``kp = I_a ω²`` [N m/rad], ``kd = 2 ζ I_a ω`` [N m s/rad]. Two profiles
+(`GAIN_PROFILES`):
+
+* ``"tracking"`` (ω = 2π·10 rad/s, BeyondMimic / mjlab): the environments' PD, under a
+  policy that balances. Its ankle stiffness (2 × 28.5 N m/rad) is below the
+  ``m g h_com ≈ 33.3·9.81·0.67 ≈ 219 N m/rad`` that a PD-only inverted pendulum needs:
+  the robot falls without a policy (``tests/cwbp_gym/robot/test_standing.py``).
+* ``"stand"`` (ω = 2π·30 rad/s, 9× stiffer): PD alone holds the standing posture.
+
+Torque limits are the URDF ``effort`` limits [N m].
 """
 
 from __future__ import annotations
@@ -84,7 +92,11 @@ DEFAULT_LOCKED_JOINTS: tuple[str, ...] = ("waist_roll_joint", "waist_pitch_joint
 ROOT_BODY = "pelvis"
 TOTAL_MASS_29DOF = 33.34114202  # [kg], sum of the URDF link masses
 
-NATURAL_FREQUENCY = 2.0 * math.pi * 10.0  # [rad/s]
+#: PD natural frequency per gain profile [rad/s] (see the module docstring).
+GAIN_PROFILES: dict[str, float] = {
+    "tracking": 2.0 * math.pi * 10.0,
+    "stand": 2.0 * math.pi * 30.0,
+}
 DAMPING_RATIO = 2.0
 
 #: Reflected rotor inertia per motor type [kg m^2] (sources in the module docstring).
@@ -177,15 +189,15 @@ class JointSpec:
     motor: str
     armature: float  # [kg m^2]
 
-    @property
-    def kp(self) -> float:
-        """Position gain [N m/rad]."""
-        return self.armature * NATURAL_FREQUENCY**2
-
-    @property
-    def kd(self) -> float:
-        """Velocity gain [N m s/rad]."""
-        return 2.0 * DAMPING_RATIO * self.armature * NATURAL_FREQUENCY
+    def gains(self, profile: str = "tracking") -> tuple[float, float]:
+        """``(kp [N m/rad], kd [N m s/rad])`` of this joint under gain ``profile``."""
+        try:
+            omega = GAIN_PROFILES[profile]
+        except KeyError:
+            raise RobotModelError(
+                f"unknown gain profile {profile!r}; valid: {sorted(GAIN_PROFILES)}"
+            ) from None
+        return self.armature * omega**2, 2.0 * DAMPING_RATIO * self.armature * omega
 
 
 @cache
@@ -275,7 +287,7 @@ def model_hash(locked: tuple[str, ...] = DEFAULT_LOCKED_JOINTS) -> str:
     h = hashlib.sha256(urdf_path().read_bytes())
     h.update(repr(sorted(locked)).encode())
     h.update(repr(sorted(MOTOR_ARMATURE.items())).encode())
-    h.update(repr((NATURAL_FREQUENCY, DAMPING_RATIO)).encode())
+    h.update(repr((sorted(GAIN_PROFILES.items()), DAMPING_RATIO)).encode())
     h.update(repr(sorted(PLANNING_FRAMES.items())).encode())
     h.update(repr(collision_model.PROXY_SET).encode())
     h.update(repr(collision_model.REFINED_SET).encode())

@@ -71,10 +71,12 @@ def build_mujoco_spec(
     *,
     floor: bool = True,
     timestep: float = DEFAULT_TIMESTEP,
+    gains: str = "tracking",
 ) -> mujoco.MjSpec:
     """The G1 (with ``locked`` joints removed) as an editable `mujoco.MjSpec`.
 
-    Scenes (testbeds) add their geometry to the returned spec before compiling.
+    ``gains`` names a PD profile of `cwbp_gym.robot.g1.GAIN_PROFILES`. Scenes (testbeds)
+    add their geometry to the returned spec before compiling.
     """
     actuated = g1.actuated_joints(locked)
     text = g1.urdf_text().replace(
@@ -103,7 +105,8 @@ def build_mujoco_spec(
         act = spec.add_actuator(
             name=name.removesuffix("_joint"), target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT
         )
-        act.set_to_position(kp=js.kp, kv=js.kd)
+        kp, kd = js.gains(gains)
+        act.set_to_position(kp=kp, kv=kd)
         act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
         act.forcerange = [-js.effort, js.effort]
         act.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE
@@ -136,10 +139,13 @@ def build_mujoco_spec(
 
 
 def build_mujoco_model(
-    locked: tuple[str, ...] = g1.DEFAULT_LOCKED_JOINTS, *, floor: bool = True
+    locked: tuple[str, ...] = g1.DEFAULT_LOCKED_JOINTS,
+    *,
+    floor: bool = True,
+    gains: str = "tracking",
 ) -> mujoco.MjModel:
     """Compiled `mujoco.MjModel` of the G1 on flat ground (see `build_mujoco_spec`)."""
-    return build_mujoco_spec(locked, floor=floor).compile()
+    return build_mujoco_spec(locked, floor=floor, gains=gains).compile()
 
 
 def standing_qpos(

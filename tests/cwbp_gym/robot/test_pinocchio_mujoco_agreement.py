@@ -57,7 +57,7 @@ def test_limits_agree_with_urdf(models):
         np.testing.assert_allclose(pm.effortLimit[6 + i], js.effort)
         np.testing.assert_allclose(mm.actuator_forcerange[i], [-js.effort, js.effort])
         np.testing.assert_allclose(mm.dof_armature[6 + i], pm.armature[6 + i])
-        np.testing.assert_allclose(mm.actuator_gainprm[i, 0], js.kp)
+        np.testing.assert_allclose(mm.actuator_gainprm[i, 0], js.gains("tracking")[0])
 
 
 def test_total_mass():
