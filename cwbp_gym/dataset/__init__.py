@@ -1,0 +1,61 @@
+"""The reference-plan dataset: the HDF5 format (schema version 1), its only reader and
+writer, merging, and the registry of published datasets.
+
+The format is documented field by field in ``docs/dataset.md``. Typical use::
+
+    from cwbp_gym.dataset import load_dataset
+    ds = load_dataset("cwbp-g1-v1")          # or a path; feasible plans by default
+    plan = ds.closest_plan([-0.9, 0.1], testbed="Hole")
+    plan.q, plan.tau, plan.contact_forces["left_foot"]
+
+Writing (the planner's build driver does this)::
+
+    with DatasetWriter("out.h5", meta) as w:
+        w.add(plan)
+"""
+
+from __future__ import annotations
+
+from cwbp_gym.dataset.checksum import sha256_file, verify_checksum
+from cwbp_gym.dataset.collection import Dataset, load_dataset
+from cwbp_gym.dataset.merge import MergeReport, merge_datasets
+from cwbp_gym.dataset.meta import SCHEMA_VERSION, DatasetMeta, RobotLayout
+from cwbp_gym.dataset.plan import PLAN_KINDS, Feasibility, FrameReference, Plan, plans_equal
+from cwbp_gym.dataset.reader import (
+    Migration,
+    iter_plans,
+    read_failures,
+    read_index,
+    read_meta,
+    read_plans,
+    register_migration,
+)
+from cwbp_gym.dataset.registry import resolve
+from cwbp_gym.dataset.writer import DatasetWriter, write_dataset
+
+__all__ = [
+    "PLAN_KINDS",
+    "SCHEMA_VERSION",
+    "Dataset",
+    "DatasetMeta",
+    "DatasetWriter",
+    "Feasibility",
+    "FrameReference",
+    "MergeReport",
+    "Migration",
+    "Plan",
+    "RobotLayout",
+    "iter_plans",
+    "load_dataset",
+    "merge_datasets",
+    "plans_equal",
+    "read_failures",
+    "read_index",
+    "read_meta",
+    "read_plans",
+    "register_migration",
+    "resolve",
+    "sha256_file",
+    "verify_checksum",
+    "write_dataset",
+]
