@@ -62,7 +62,7 @@ def merge_datasets(sources: Sequence[str | os.PathLike[str]], out: str | os.Path
     planner configs are kept side by side under ``{"merged": [...]}``.
     """
     paths = [Path(s) for s in sources]
-    if not paths:
+    if not paths and meta is None:
         raise DatasetError("merge needs at least one source file")
     metas = [(str(p), read_meta(p, verify=verify)) for p in paths]
     if meta is not None:
@@ -76,7 +76,8 @@ def merge_datasets(sources: Sequence[str | os.PathLike[str]], out: str | os.Path
     extra = dict(base.extra)
     if record_sources:
         extra["merged_from"] = [{"file": p.name, "name": m.name, "sha256": sha256_file(p)}
-                                for p, (_, m) in zip(paths, metas[-len(paths):], strict=True)]
+                                for p, (_, m) in zip(paths, metas[len(metas) - len(paths):],
+                                                     strict=True)]
     merged = replace(
         base, name=name or base.name, created="", extra=extra,
         planner_config=configs[0] if len(configs) == 1 else {"merged": configs},

@@ -51,7 +51,7 @@ def test_truncated_at_random_offsets(dataset_file: Path) -> None:
         path = dataset_file.with_name(f"trunc_{off}.h5")
         path.write_bytes(data[:off])
         assert len(fault(path, "").args) == 1
-        with pytest.raises(DatasetError, match="truncated|not an HDF5 file"):
+        with pytest.raises(DatasetError, match=r"truncated|not an HDF5 file"):
             read_meta(path)
 
 

@@ -1,0 +1,196 @@
+"""``cwbp-planner``: build, check, describe and merge reference-plan datasets.
+
+Each subcommand is registered by a small function decorated with `@command`, which adds
+its parser and sets ``run``; heavy imports happen inside ``run`` only. Add a subcommand
+(e.g. ``guide``, ``benchmark``) by writing one more registrar.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from cwbp_gym.errors import CwbpError
+
+__all__ = ["build_parser", "command", "main"]
+
+Registrar = Callable[[argparse._SubParsersAction], None]
+_REGISTRARS: list[Registrar] = []
+
+
+def command(fn: Registrar) -> Registrar:
+    """Register a function that adds one subcommand to the CLI."""
+    _REGISTRARS.append(fn)
+    return fn
+
+
+def _csv(text: str) -> list[str]:
+    return [t.strip() for t in text.split(",") if t.strip()]
+
+
+@command
+def _build_dataset(sub: argparse._SubParsersAction) -> None:
+    from cwbp_planner.jobs import DEFAULT_JOB_FN
+
+    p = sub.add_parser(
+        "build-dataset", help="plan testbed x sequence x knee style x initial positions",
+        description="Expand targets into job specs, run the planner on them in parallel and "
+        "write an HDF5 dataset. Finished plans survive crashes; --resume skips them.")
+    p.add_argument("--testbeds", type=_csv, default=None, metavar="A,B",
+                   help="comma-separated testbeds (default: every testbed of the targets)")
+    p.add_argument("--trials", type=int, default=10, metavar="N",
+                   help="initial base positions per sequence (default 10, the paper's protocol)")
+    p.add_argument("--out", type=Path, required=True, metavar="FILE",
+                   help="dataset to write, e.g. datasets/cwbp-g1-v1.h5")
+    p.add_argument("--name", default=None, help="dataset id name-vN (default: the file's stem)")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, metavar="N",
+                   help="worker processes for --executor process (default: all CPUs)")
+    p.add_argument("--executor", choices=("process", "ray", "serial"), default="process",
+                   help="process: local spawn pool (default); ray: a Ray cluster; "
+                   "serial: in this process, for debugging")
+    p.add_argument("--address", default=None,
+                   help="Ray cluster address (e.g. auto or ray://host:10001); default: local")
+    p.add_argument("--resume", action="store_true",
+                   help="continue an interrupted build or add missing plans to FILE")
+    p.add_argument("--overwrite", action="store_true",
+                   help="discard an existing FILE and unfinished journal")
+    p.add_argument("--job-timeout", type=float, default=1800.0, metavar="S",
+                   help="seconds per attempt before a worker is killed as hung (default 1800, "
+                   "about 5x the paper's slowest mean pipeline time of 332 s)")
+    p.add_argument("--max-retries", type=int, default=2, metavar="K",
+                   help="resubmissions of a job whose worker crashed or hung (default 2)")
+    p.add_argument("--job-fn", default=DEFAULT_JOB_FN, metavar="MODULE:FUNC",
+                   help=f"job function run_job(spec) -> Plan (default {DEFAULT_JOB_FN}); "
+                   "its module must also define describe_planner()")
+    p.add_argument("--targets", type=Path, default=None, metavar="FILE.json",
+                   help="explicit targets instead of the testbed registry: a JSON list of "
+                   "{testbed, sequence, knee_styles, spawn_domain, testbed_hash, sequence_hash}")
+    p.add_argument("--knee-mode", choices=("product", "random"), default="product",
+                   help="product: every knee style at every position; random: one per position")
+    p.add_argument("--sample-seed", type=int, default=0,
+                   help="seed of the initial-position sampling (default 0)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(run=_run_build_dataset)
+
+
+def _run_build_dataset(a: argparse.Namespace) -> int:
+    from cwbp_planner.build import build_dataset, build_meta, dataset_name_for
+    from cwbp_planner.executors import make_executor
+    from cwbp_planner.jobs import describe_job_module, expand_jobs, resolve_targets
+
+    if a.workers < 1 or a.max_retries < 0 or a.trials < 1:
+        raise CwbpError("--workers and --trials must be >= 1 and --max-retries >= 0")
+    targets = resolve_targets(a.testbeds, a.targets)
+    desc = describe_job_module(a.job_fn)
+    specs = expand_jobs(targets, trials=a.trials, planner_config=desc.planner_config,
+                        sample_seed=a.sample_seed, knee_mode=a.knee_mode)
+    meta = build_meta(desc, targets, a.name or dataset_name_for(a.out))
+    executor = make_executor(a.executor, workers=a.workers, job_timeout=a.job_timeout,
+                             max_retries=a.max_retries, address=a.address)
+    r = build_dataset(specs=specs, out=a.out, job_fn=a.job_fn, executor=executor, meta=meta,
+                      resume=a.resume, overwrite=a.overwrite, progress=not a.no_progress)
+    print(f"{r.out}: {r.n_plans} plans; this run {r.ok} planned ({r.infeasible} infeasible), "
+          f"{r.failed} failed, {r.retries} retries, {r.skipped}/{r.total} already done")
+    if r.interrupted:
+        print("interrupted: finished plans are kept; run again with --resume to finish")
+        return 130
+    return 0
+
+
+@command
+def _validate(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("validate", help="check a dataset file thoroughly",
+                       description="Schema, checksums, and feasibility metrics recomputed from "
+                       "the stored arrays. Exit status 1 if any problem is found.")
+    p.add_argument("file", type=Path, help="dataset file to check")
+    p.add_argument("--dynamics-hook", default=None, metavar="MODULE:FUNC",
+                   help="hook(plan, meta) -> max dynamics defect, using the robot model "
+                   "(default cwbp_planner.pipeline:dynamics_defect; skipped if absent)")
+    p.set_defaults(run=_run_validate)
+
+
+def _run_validate(a: argparse.Namespace) -> int:
+    from cwbp_planner.dataset_tools import validate
+
+    r = validate(a.file, dynamics_hook=a.dynamics_hook)
+    for note in r.notes:
+        print(f"note: {note}")
+    for problem in r.problems:
+        print(f"problem: {problem}")
+    print(f"{a.file}: {'OK' if r.ok else 'INVALID'} ({r.n_plans} plans checked, "
+          f"{len(r.problems)} problems)")
+    return 0 if r.ok else 1
+
+
+@command
+def _info(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("info", help="summarise a dataset per testbed and sequence",
+                       description="Provenance and a table of plans, feasibility, failed jobs "
+                       "and mean (std) solve time per testbed/sequence.")
+    p.add_argument("file", type=Path, help="dataset file to summarise")
+    p.set_defaults(run=_run_info)
+
+
+def _run_info(a: argparse.Namespace) -> int:
+    from cwbp_planner.dataset_tools import info_table
+
+    print(info_table(a.file))
+    return 0
+
+
+@command
+def _merge(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("merge", help="combine datasets (e.g. from different teams)",
+                       description="Union of the inputs; plans with the same job-spec hash are "
+                       "kept once (first input wins). Inputs of different robot models are "
+                       "refused.")
+    p.add_argument("inputs", type=Path, nargs="+", metavar="FILE",
+                   help="datasets to combine, in order of precedence")
+    p.add_argument("-o", "--out", type=Path, required=True, metavar="FILE",
+                   help="dataset to write")
+    p.add_argument("--name", default=None, help="dataset id of the result (default: the first's)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output")
+    p.set_defaults(run=_run_merge)
+
+
+def _run_merge(a: argparse.Namespace) -> int:
+    from cwbp_gym.dataset import merge_datasets
+    from cwbp_gym.dataset.checksum import sidecar_path, verify_checksum
+
+    if len(a.inputs) < 2:
+        raise CwbpError("merge needs at least two input files")
+    for path in a.inputs:  # a team's file arrives with its sidecar: check it first
+        if sidecar_path(path).exists():
+            verify_checksum(path)
+    r = merge_datasets(a.inputs, a.out, name=a.name, verify=False, overwrite=a.overwrite)
+    print(f"{r.path}: {r.n_plans} plans ({r.n_duplicates} duplicates dropped, "
+          f"{r.n_failures} failed jobs recorded)")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="cwbp-planner", description="Whole-body plans for the G1 in confined spaces.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for register in _REGISTRARS:
+        register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.run(args))
+    except CwbpError as exc:
+        print(f"cwbp-planner {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"cwbp-planner {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

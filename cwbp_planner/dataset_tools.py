@@ -1,0 +1,159 @@
+"""`validate` and `info` for dataset files (the CLI prints what these return).
+
+`validate` re-checks a file from its stored arrays: schema and checksums, shapes and
+finiteness, unit quaternions and normals, unilateral forces, inactive contacts carrying
+no force, and the stored feasibility metrics against values recomputed from the arrays
+(joint limits, torque limits, friction cones where the planner config names
+``friction_coefficient``, and the dynamics defect through a robot-model hook).
+"""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from cwbp_gym.dataset import DatasetMeta, Plan, iter_plans, read_failures, read_index, read_meta
+from cwbp_gym.dataset.checksum import sidecar_path, verify_checksum
+from cwbp_gym.errors import CwbpError, DatasetError
+from cwbp_planner.jobs import load_callable
+
+__all__ = ["DEFAULT_DYNAMICS_HOOK", "ValidationReport", "info_table", "recompute", "validate"]
+
+#: `hook(plan, meta) -> float`: max dynamics defect recomputed with the robot model.
+DEFAULT_DYNAMICS_HOOK = "cwbp_planner.pipeline:dynamics_defect"
+DynamicsHook = Callable[[Plan, DatasetMeta], float]
+TOL = 1e-6  # absolute tolerance of recomputed metrics and unit norms [m, rad, N, N m]
+RTOL = 1e-3
+
+
+@dataclass
+class ValidationReport:
+    path: Path
+    problems: list[str] = field(default_factory=list)  # each makes the file invalid
+    notes: list[str] = field(default_factory=list)  # checks skipped and why
+    n_plans: int = 0
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+
+def recompute(plan: Plan, meta: DatasetMeta) -> dict[str, float]:
+    """Metrics recomputable from the arrays alone; a key is absent when its data is."""
+    lay, out = meta.layout, {}
+    if lay.joint_position_limits is not None:
+        lim = np.asarray(lay.joint_position_limits)  # (nu, 2) [rad]
+        qj = plan.q[:, 7:]
+        out["joint_limit_violation"] = float(max(0.0, (qj - lim[:, 1]).max(),
+                                                 (lim[:, 0] - qj).max()))
+    if lay.torque_limits is not None and plan.tau is not None:
+        out["torque_limit_violation"] = float(max(0.0, (np.abs(plan.tau)
+                                                        - np.asarray(lay.torque_limits)).max()))
+    mu = meta.planner_config.get("friction_coefficient")
+    if isinstance(mu, (int, float)) and plan.contact_forces is not None:
+        worst = 0.0
+        for j, ee in enumerate(lay.end_effectors):
+            n = plan.contact_normals[plan.phase_index[:-1], j]  # (T-1, 3)
+            f = plan.contact_forces[ee][:, :3]
+            fn = np.einsum("ij,ij->i", f, n)
+            ft = np.linalg.norm(f - fn[:, None] * n, axis=1)
+            worst = max(worst, float((ft - mu * fn).max(initial=0.0)))
+        out["friction_cone_violation"] = worst
+    return out
+
+
+def _physics(plan: Plan, meta: DatasetMeta) -> list[str]:
+    bad = []
+    qn = np.linalg.norm(plan.q[:, 3:7], axis=1)
+    if np.abs(qn - 1).max() > TOL:
+        bad.append(f"base quaternion norm off by {np.abs(qn - 1).max():.2e}")
+    act = plan.active_contacts
+    nn = np.linalg.norm(plan.contact_normals, axis=2)
+    if np.abs(nn[act] - 1).max(initial=0) > TOL or np.abs(nn[~act]).max(initial=0) > 0:
+        bad.append("contact normals not unit where active or not zero where inactive")
+    if plan.contact_forces is not None:
+        knot_act = act[plan.phase_index[:-1]]  # (T-1, n_ee)
+        for j, ee in enumerate(meta.layout.end_effectors):
+            f = plan.contact_forces[ee]
+            if np.abs(f[~knot_act[:, j]]).max(initial=0) > TOL:
+                bad.append(f"{ee} carries force while not in contact")
+            n = plan.contact_normals[plan.phase_index[:-1], j]
+            if np.einsum("ij,ij->i", f[:, :3], n).min(initial=0) < -TOL:
+                bad.append(f"{ee} pulls on its surface (negative normal force)")
+    return bad
+
+
+def _hook(path: str | None, report: ValidationReport) -> DynamicsHook | None:
+    try:
+        return load_callable(path or DEFAULT_DYNAMICS_HOOK)
+    except CwbpError as exc:
+        if path:
+            raise
+        report.notes.append(f"dynamics defect not recomputed: no robot-model hook ({exc}); "
+                            "pass --dynamics-hook MODULE:FUNC")
+        return None
+
+
+def validate(path: str | Path, *, dynamics_hook: str | None = None) -> ValidationReport:
+    """Every check in the module doc; file-level faults become one problem line."""
+    report = ValidationReport(Path(path))
+    try:
+        meta = read_meta(path)
+        if sidecar_path(Path(path)).exists():
+            verify_checksum(Path(path))
+        else:
+            report.problems.append(f"no checksum sidecar {sidecar_path(Path(path)).name}")
+        hook = _hook(dynamics_hook, report)
+        if "friction_coefficient" not in meta.planner_config:
+            report.notes.append("friction cones not rechecked: planner_config has no "
+                                "friction_coefficient")
+        for plan in iter_plans(path):
+            report.n_plans += 1
+            report.problems += [f"plan {plan.job_id}: {m}" for m in _check(plan, meta, hook)]
+    except DatasetError as exc:
+        report.problems.append(str(exc))
+    return report
+
+
+def _check(plan: Plan, meta: DatasetMeta, hook: DynamicsHook | None) -> list[str]:
+    bad = _physics(plan, meta)
+    metrics = recompute(plan, meta)
+    if hook is not None and plan.plan_kind == "dynamic":
+        metrics["dynamics_defect"] = float(hook(plan, meta))
+    for name, value in metrics.items():
+        stored = getattr(plan.feasibility, name)
+        if not np.isnan(stored) and abs(value - stored) > max(TOL, RTOL * abs(stored)):
+            bad.append(f"{name} stored {stored:.4g}, recomputed {value:.4g}")
+    return bad
+
+
+def info_table(path: str | Path) -> str:
+    """Header and a table: plans, feasible, failures, mean (std) solve time per sequence."""
+    meta, index = read_meta(path), read_index(path)
+    fails: dict[tuple[str, str], int] = defaultdict(int)
+    for rec in read_failures(path):
+        spec = json.loads(rec["job_spec"])
+        fails[spec["testbed"], spec["sequence"]] += 1
+    lines = [f"{path}: {meta.name} (schema {meta.schema_version}, created {meta.created}, "
+             f"cwbp {meta.package_version} @ {meta.git_revision[:12]})",
+             f"robot model {meta.robot_model_hash[:16]}, {len(index)} plans, "
+             f"{sum(fails.values())} failed jobs", ""]
+    head = ("testbed", "sequence", "plans", "feasible", "failed", "kinds", "solve [s]")
+    rows = []
+    keys = sorted({(str(r["testbed"]), str(r["sequence"])) for r in index} | set(fails))
+    for tb, seq in keys:
+        sel = index[(index["testbed"] == tb) & (index["sequence"] == seq)]
+        t = sel["solve_time"]
+        rows.append((tb, seq, str(len(sel)), f"{int(sel['feasible'].sum())}/{len(sel)}",
+                     str(fails[tb, seq]), ",".join(sorted(set(sel["plan_kind"]))) or "-",
+                     f"{t.mean():.1f} ({t.std():.1f})" if len(sel) else "-"))
+    widths = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
+    fmt = "  ".join(f"{{:<{w}}}" for w in widths)
+    lines += [fmt.format(*head), fmt.format(*("-" * w for w in widths))]
+    lines += [fmt.format(*r) for r in rows]
+    return "\n".join(lines)

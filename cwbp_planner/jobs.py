@@ -1,0 +1,250 @@
+"""Job specs for `build-dataset`: what one planner run gets, how specs are enumerated, and
+how a planner plugs in.
+
+A job spec is a pure value. Its canonical JSON hashes to `spec_hash`; the job id
+(`spec_hash[:16]`) and the planner's seed come from that hash, so results never depend
+on which executor, worker or order ran them.
+
+A planner plugs in as a module with two functions, named by import path
+(``package.module:run_job`` or ``/path/to/file.py:run_job``)::
+
+    def run_job(spec: JobSpec) -> cwbp_gym.dataset.Plan: ...    # deterministic in spec
+    def describe_planner() -> PlannerDescription: ...            # layout, robot hash, config
+
+`run_job` returns a Plan (feasible or not, with its verdict); the driver stamps the spec's
+provenance (job id, hashes, testbed, ...) onto it. Raising `PlanInfeasible` or any other
+exception records the job as failed without a plan.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import importlib
+import importlib.util
+import json
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cwbp_gym.dataset import Plan, RobotLayout
+from cwbp_gym.errors import CwbpError
+
+__all__ = [
+    "DEFAULT_JOB_FN",
+    "JobSpec",
+    "PlannerDescription",
+    "Target",
+    "describe_job_module",
+    "expand_jobs",
+    "load_callable",
+    "registry_targets",
+    "resolve_targets",
+    "stamp",
+]
+
+#: The real planner; `cwbp_planner.pipeline` provides `run_job` and `describe_planner`.
+DEFAULT_JOB_FN = "cwbp_planner.pipeline:run_job"
+_XY_DECIMALS = 4  # initial positions are rounded to 0.1 mm so specs read well and hash stably
+
+
+@dataclass(frozen=True, kw_only=True)
+class Target:
+    """One contact sequence of one testbed to plan, with its spawn domain."""
+
+    testbed: str
+    sequence: str
+    knee_styles: tuple[str, ...]  # knee modalities to plan with
+    # ((x_lo, x_hi), (y_lo, y_hi)) [m] box the initial base x, y is drawn from
+    spawn_domain: tuple[tuple[float, float], tuple[float, float]]
+    testbed_hash: str  # sha256 of the testbed definition
+    sequence_hash: str  # sha256 of the sequence definition
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> Target:
+        (x0, x1), (y0, y1) = d["spawn_domain"]
+        return cls(testbed=str(d["testbed"]), sequence=str(d["sequence"]),
+                   knee_styles=tuple(d["knee_styles"]),
+                   spawn_domain=((float(x0), float(x1)), (float(y0), float(y1))),
+                   testbed_hash=str(d["testbed_hash"]), sequence_hash=str(d["sequence_hash"]))
+
+
+@dataclass(frozen=True, kw_only=True)
+class JobSpec:
+    """Everything one planner run depends on."""
+
+    testbed: str
+    sequence: str
+    knee_style: str
+    trial: int  # 0-based index of the sampled initial position
+    initial_base_xy: tuple[float, float]  # [m]
+    planner_config: str  # canonical JSON of the planner configuration
+    testbed_hash: str
+    sequence_hash: str
+
+    def to_json(self) -> str:
+        """Canonical JSON: sorted keys, no whitespace; floats round-trip exactly."""
+        d = dataclasses.asdict(self)
+        d["initial_base_xy"] = list(self.initial_base_xy)
+        d["planner_config"] = json.loads(self.planner_config)
+        return json.dumps(d, sort_keys=True, separators=(",", ":"))
+
+    @classmethod
+    def from_json(cls, text: str) -> JobSpec:
+        d = json.loads(text)
+        d["initial_base_xy"] = tuple(d["initial_base_xy"])
+        d["planner_config"] = canonical_json(d["planner_config"])
+        return cls(**d)
+
+    @property
+    def spec_hash(self) -> str:
+        return hashlib.sha256(self.to_json().encode()).hexdigest()
+
+    @property
+    def job_id(self) -> str:
+        return self.spec_hash[:16]
+
+    @property
+    def seed(self) -> int:
+        """Planner RNG seed in [0, 2**63), from the spec hash."""
+        return int(self.spec_hash[16:32], 16) & (2**63 - 1)
+
+
+@dataclass(frozen=True, kw_only=True)
+class PlannerDescription:
+    """What a job module tells the driver before any job runs."""
+
+    layout: RobotLayout
+    robot_model_hash: str
+    planner_config: Mapping[str, Any]  # JSON-serialisable; part of every job spec
+
+
+def canonical_json(obj: Any) -> str:
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"))
+
+
+def _unit(*key: object) -> float:
+    """A uniform number in [0, 1) from a hash of `key` (no RNG-version dependence)."""
+    digest = hashlib.sha256(json.dumps(key).encode()).digest()
+    return int.from_bytes(digest[:8], "big") / 2**64
+
+
+def expand_jobs(targets: Iterable[Target], *, trials: int, planner_config: Mapping[str, Any],
+                sample_seed: int = 0, knee_mode: str = "product") -> list[JobSpec]:
+    """testbed x sequence x knee style x `trials` initial positions -> job specs.
+
+    Initial (x, y) are uniform in the target's spawn domain, seeded by (sample_seed,
+    testbed, sequence, trial): every knee style of a trial starts at the same place.
+    `knee_mode` "product" plans every knee style per position; "random" assigns one
+    per position (the paper's protocol), chosen by the same hash.
+    """
+    if trials < 1:
+        raise CwbpError(f"trials must be >= 1, got {trials}")
+    if knee_mode not in ("product", "random"):
+        raise CwbpError(f"knee_mode must be 'product' or 'random', got {knee_mode!r}")
+    cfg = canonical_json(planner_config)
+    specs = []
+    for tg in targets:
+        (x0, x1), (y0, y1) = tg.spawn_domain
+        for trial in range(trials):
+            key = (sample_seed, tg.testbed, tg.sequence, trial)
+            xy = (round(x0 + (x1 - x0) * _unit(*key, "x"), _XY_DECIMALS),
+                  round(y0 + (y1 - y0) * _unit(*key, "y"), _XY_DECIMALS))
+            styles = tg.knee_styles
+            if knee_mode == "random":
+                styles = (styles[int(_unit(*key, "knee") * len(styles))],)
+            specs.extend(
+                JobSpec(testbed=tg.testbed, sequence=tg.sequence, knee_style=k, trial=trial,
+                        initial_base_xy=xy, planner_config=cfg, testbed_hash=tg.testbed_hash,
+                        sequence_hash=tg.sequence_hash)
+                for k in styles
+            )
+    ids = [s.job_id for s in specs]
+    if len(set(ids)) != len(ids):
+        raise CwbpError("duplicate job specs: targets list a testbed/sequence/knee style twice")
+    return specs
+
+
+def stamp(plan: Plan, spec: JobSpec) -> Plan:
+    """`plan` with the spec's provenance fields written over whatever the job put there."""
+    return dataclasses.replace(
+        plan, job_id=spec.job_id, spec_hash=spec.spec_hash, job_spec=spec.to_json(),
+        testbed=spec.testbed, sequence=spec.sequence, knee_style=spec.knee_style,
+        initial_base_xy=np.asarray(spec.initial_base_xy, dtype=float), seed=spec.seed,
+    )
+
+
+def _import_module(ref: str) -> Any:
+    if ref.endswith(".py"):
+        path = Path(ref).resolve()
+        name = f"_cwbp_job_{hashlib.sha256(str(path).encode()).hexdigest()[:12]}"
+        spec = importlib.util.spec_from_file_location(name, path)
+        if spec is None or spec.loader is None or not path.is_file():
+            raise ImportError(f"no Python file {path}")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+    return importlib.import_module(ref)
+
+
+def load_callable(path: str) -> Callable[..., Any]:
+    """``module:attr`` or ``file.py:attr`` -> the callable; CwbpError says what is missing."""
+    module_ref, _, attr = path.rpartition(":")
+    if not module_ref or not attr:
+        raise CwbpError(f"job function {path!r} must look like 'package.module:function'")
+    try:
+        module = _import_module(module_ref)
+    except ImportError as exc:
+        hint = (" (the planner pipeline has not been written yet; pass --job-fn)"
+                if module_ref == DEFAULT_JOB_FN.partition(":")[0] else "")
+        raise CwbpError(f"cannot import job module {module_ref!r}: {exc}{hint}") from None
+    fn = getattr(module, attr, None)
+    if not callable(fn):
+        raise CwbpError(f"{module_ref!r} has no function {attr!r}")
+    return fn
+
+
+def describe_job_module(job_fn: str) -> PlannerDescription:
+    """Call ``describe_planner()`` of the module holding `job_fn`."""
+    module_ref = job_fn.rpartition(":")[0]
+    desc = load_callable(f"{module_ref}:describe_planner")()
+    if not isinstance(desc, PlannerDescription):
+        raise CwbpError(f"{module_ref}:describe_planner() must return a PlannerDescription")
+    return desc
+
+
+def specs_by_id(specs: Sequence[JobSpec]) -> dict[str, JobSpec]:
+    return {s.job_id: s for s in specs}
+
+
+def registry_targets() -> list[Target]:
+    """Every testbed x sequence of the testbed registry, as build targets.
+
+    The one place `build-dataset` meets the registry loader (`cwbp_gym.registry`);
+    until that is wired here, pass explicit targets (``--targets FILE.json``).
+    """
+    raise CwbpError("build-dataset does not read the testbed registry yet "
+                    "(cwbp_gym.registry is not wired into cwbp_planner.jobs.registry_targets); "
+                    "pass --targets FILE.json with a list of {testbed, sequence, knee_styles, "
+                    "spawn_domain, testbed_hash, sequence_hash}")
+
+
+def resolve_targets(testbeds: Sequence[str] | None, targets_file: Path | None) -> list[Target]:
+    """Targets from `targets_file` (JSON list) or the registry, kept to `testbeds` if given."""
+    if targets_file is not None:
+        try:
+            targets = [Target.from_dict(d) for d in json.loads(targets_file.read_text())]
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise CwbpError(f"{targets_file}: not a valid targets file ({exc!r})") from None
+    else:
+        targets = registry_targets()
+    if testbeds:
+        known = sorted({t.testbed for t in targets})
+        unknown = [t for t in testbeds if t not in known]
+        if unknown:
+            raise CwbpError(f"unknown testbed(s) {unknown}; known: {known}")
+        targets = [t for t in targets if t.testbed in testbeds]
+    return targets

@@ -1,0 +1,120 @@
+"""`cwbp-planner` subcommands: build-dataset (serial), info, validate, merge."""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+import json
+from pathlib import Path
+
+import h5py
+import pytest
+
+from cwbp_gym.dataset import load_dataset, read_index, read_meta, write_dataset
+from cwbp_gym.dataset.checksum import sidecar_path
+from cwbp_planner.cli import build_parser, main
+
+_spec = importlib.util.spec_from_file_location("build_fake_job_cli",
+                                               Path(__file__).with_name("build_fake_job.py"))
+fake = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(fake)
+
+
+@pytest.fixture(autouse=True)
+def _env(monkeypatch, tmp_path: Path) -> None:
+    fake.clean_env(monkeypatch, tmp_path / "markers")
+
+
+def build(tmp_path: Path, name: str, trials: int, *extra: str) -> Path:
+    targets = tmp_path / "targets.json"
+    targets.write_text(json.dumps(fake.TARGETS))
+    out = tmp_path / f"{name}.h5"
+    rc = main(["build-dataset", "--targets", str(targets), "--trials", str(trials),
+               "--out", str(out), "--executor", "serial", "--job-fn", fake.FAKE_JOB,
+               "--no-progress", *extra])
+    assert rc == 0
+    return out
+
+
+def test_every_subcommand_has_help() -> None:
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    assert {"build-dataset", "validate", "info", "merge"} <= set(sub.choices)
+    for p in sub.choices.values():
+        assert all(a.help for a in p._actions if a.dest not in ("help",)), p.prog
+
+
+def test_build_writes_provenance(tmp_path: Path) -> None:
+    out = build(tmp_path, "prov-v1", 1, "--testbeds", "Hole")
+    meta = read_meta(out, verify=True)
+    assert meta.name == "prov-v1" and meta.robot_model_hash == "fake-robot"
+    assert meta.testbed_hashes == {"Hole": "1" * 64}
+    assert set(meta.sequence_hashes) == {"Hole/step_over", "Hole/step_on"}
+    assert meta.planner_config["fake"] is True and meta.git_revision
+    assert set(read_index(out)["testbed"]) == {"Hole"}
+
+
+def test_info_table(tmp_path: Path, capsys) -> None:
+    out = build(tmp_path, "info-v1", 2)
+    assert main(["info", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "info-v1" in text and "TiltedStairs" in text and "solve [s]" in text
+    assert text.count("step_over") == 1
+
+
+def test_validate_passes_good_files_and_flags_bad_ones(tmp_path: Path, capsys) -> None:
+    out = build(tmp_path, "val-v1", 1)
+    assert main(["validate", str(out)]) == 0
+    assert "dynamics defect not recomputed" in capsys.readouterr().out
+    ds = load_dataset(out, feasible=None)
+    plan = ds[0]
+    lying = dataclasses.replace(plan, feasibility=dataclasses.replace(
+        plan.feasibility, joint_limit_violation=0.5))
+    bad = write_dataset(tmp_path / "bad-v1.h5", ds.meta, [lying])
+    assert main(["validate", str(bad)]) == 1
+    assert "joint_limit_violation stored 0.5, recomputed 0" in capsys.readouterr().out
+    sidecar_path(out).unlink()
+    assert main(["validate", str(out)]) == 1
+    with h5py.File(out, "r+") as f:
+        f.attrs["schema_version"] = 7
+    assert main(["validate", str(out)]) == 1
+    assert "schema version 7 is newer" in capsys.readouterr().out
+
+
+def test_validate_uses_a_dynamics_hook(tmp_path: Path, capsys) -> None:
+    out = build(tmp_path, "hook-v1", 1, "--testbeds", "TiltedStairs")
+    ds = load_dataset(out, feasible=None)
+    dyn = [dataclasses.replace(p, plan_kind="dynamic") for p in ds]
+    path = write_dataset(tmp_path / "dyn-v1.h5", ds.meta, dyn)
+    hook = tmp_path / "hook.py"
+    hook.write_text("def dynamics_defect(plan, meta):\n    return 1.0\n")
+    assert main(["validate", str(path), "--dynamics-hook", f"{hook}:dynamics_defect"]) == 1
+    assert "dynamics_defect stored" in capsys.readouterr().out
+
+
+def test_merge_dedupes_and_refuses_other_robots(tmp_path: Path, monkeypatch, capsys) -> None:
+    a = build(tmp_path, "team-a-v1", 2)
+    b = build(tmp_path, "team-b-v1", 3)
+    merged = tmp_path / "all-v1.h5"
+    assert main(["merge", str(a), str(b), "-o", str(merged)]) == 0
+    ids = list(read_index(merged, verify=True)["job_id"])
+    assert len(ids) == len(set(ids)) == len(read_index(b))  # a is a subset of b
+    assert f"{len(read_index(a))} duplicates dropped" in capsys.readouterr().out
+    assert [m["name"] for m in read_meta(merged).extra["merged_from"]] == ["team-a-v1",
+                                                                          "team-b-v1"]
+    monkeypatch.setenv("CWBP_FAKE_ROBOT_HASH", "other-robot")
+    c = build(tmp_path, "team-c-v1", 1)
+    assert main(["merge", str(a), str(c), "-o", str(tmp_path / "no-v1.h5")]) == 2
+    err = capsys.readouterr().err
+    assert "conflicting robot model hashes" in err and "other-robot" in err
+    assert not (tmp_path / "no-v1.h5").exists()
+
+
+def test_clear_errors_for_bad_input(tmp_path: Path, capsys) -> None:
+    assert main(["info", str(tmp_path / "missing.h5")]) == 2
+    assert "no such dataset file" in capsys.readouterr().err
+    targets = tmp_path / "t.json"
+    targets.write_text("[]")
+    rc = main(["build-dataset", "--targets", str(targets), "--out",
+               str(tmp_path / "x-v1.h5"), "--executor", "serial"])
+    assert rc == 2 and "has not been written yet" in capsys.readouterr().err

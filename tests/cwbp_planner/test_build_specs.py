@@ -1,0 +1,97 @@
+"""Job specs: deterministic expansion, hash-derived ids and seeds, plug-in loading."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+from cwbp_gym.errors import CwbpError, MissingDependencyError
+from cwbp_planner.executors import make_executor
+from cwbp_planner.jobs import (
+    DEFAULT_JOB_FN,
+    JobSpec,
+    Target,
+    describe_job_module,
+    expand_jobs,
+    load_callable,
+    resolve_targets,
+    stamp,
+)
+
+_spec = importlib.util.spec_from_file_location("build_fake_job_specs",
+                                               Path(__file__).with_name("build_fake_job.py"))
+fake = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(fake)
+TARGETS = [Target.from_dict(d) for d in fake.TARGETS]
+CFG = {"fake": True}
+
+
+def test_expansion_is_the_full_product_and_deterministic() -> None:
+    specs = expand_jobs(TARGETS, trials=3, planner_config=CFG)
+    assert len(specs) == 3 * (2 + 1 + 1)  # trials x knee styles per target
+    again = expand_jobs(list(reversed(TARGETS)), trials=3, planner_config=CFG)
+    assert {s.job_id for s in specs} == {s.job_id for s in again}
+    assert len({s.job_id for s in specs}) == len(specs)
+    for s in specs:
+        (x0, x1), (y0, y1) = next(t.spawn_domain for t in TARGETS if t.sequence == s.sequence)
+        assert x0 <= s.initial_base_xy[0] <= x1 and y0 <= s.initial_base_xy[1] <= y1
+    by_trial = {}
+    for s in specs:  # knee styles of one trial share the initial position
+        by_trial.setdefault((s.testbed, s.sequence, s.trial), set()).add(s.initial_base_xy)
+    assert all(len(v) == 1 for v in by_trial.values())
+
+
+def test_ids_and_seeds_follow_the_spec_content() -> None:
+    a = expand_jobs(TARGETS, trials=2, planner_config=CFG)
+    b = expand_jobs(TARGETS, trials=2, planner_config={"fake": True, "tol": 1e-3})
+    assert not {s.job_id for s in a} & {s.job_id for s in b}  # config is part of the spec
+    s = a[0]
+    assert JobSpec.from_json(s.to_json()) == s and s.spec_hash.startswith(s.job_id)
+    assert 0 <= s.seed < 2**63 and s.seed != a[1].seed
+    other = expand_jobs(TARGETS, trials=2, planner_config=CFG, sample_seed=1)
+    assert other[0].initial_base_xy != s.initial_base_xy
+
+
+def test_random_knee_mode_assigns_one_style_per_position() -> None:
+    specs = expand_jobs(TARGETS[:1], trials=8, planner_config=CFG, knee_mode="random")
+    assert len(specs) == 8 and {s.knee_style for s in specs} <= {"in", "out"}
+
+
+def test_stamp_overrides_provenance() -> None:
+    spec = expand_jobs(TARGETS, trials=1, planner_config=CFG)[0]
+    plan = fake.run_job(spec)
+    stamped = stamp(plan, spec)
+    assert (stamped.job_id, stamped.seed, stamped.testbed) == (spec.job_id, spec.seed, "Hole")
+    assert stamped.job_spec == spec.to_json()
+
+
+def test_plugin_loading_errors_are_clear() -> None:
+    if importlib.util.find_spec("cwbp_planner.pipeline") is None:  # until the planner lands
+        with pytest.raises(CwbpError, match="has not been written yet"):
+            load_callable(DEFAULT_JOB_FN)
+    with pytest.raises(CwbpError, match="must look like"):
+        load_callable("no_colon")
+    with pytest.raises(CwbpError, match="has no function"):
+        load_callable(f"{fake.__file__}:nope")
+    assert describe_job_module(fake.FAKE_JOB).robot_model_hash == "fake-robot"
+
+
+def test_targets_resolution(tmp_path: Path) -> None:
+    import json
+
+    path = tmp_path / "t.json"
+    path.write_text(json.dumps(fake.TARGETS))
+    assert len(resolve_targets(["TiltedStairs"], path)) == 1
+    with pytest.raises(CwbpError, match="unknown testbed"):
+        resolve_targets(["Atlantis"], path)
+    with pytest.raises(CwbpError, match="--targets"):
+        resolve_targets(None, None)  # registry not wired yet: says what to do instead
+
+
+def test_ray_executor_needs_ray() -> None:
+    if importlib.util.find_spec("ray") is not None:
+        pytest.skip("ray is installed")
+    with pytest.raises(MissingDependencyError, match=r"cwbp\[ray\]"):
+        make_executor("ray", workers=1, job_timeout=None, max_retries=0)
