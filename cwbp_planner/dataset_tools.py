@@ -91,11 +91,12 @@ def _physics(plan: Plan, meta: DatasetMeta) -> list[str]:
 def _hook(path: str | None, report: ValidationReport) -> DynamicsHook | None:
     try:
         return load_callable(path or DEFAULT_DYNAMICS_HOOK)
-    except CwbpError as exc:
+    except CwbpError:
         if path:
             raise
-        report.notes.append(f"dynamics defect not recomputed: no robot-model hook ({exc}); "
-                            "pass --dynamics-hook MODULE:FUNC")
+        report.notes.append(f"dynamics defect not recomputed: the robot-model hook "
+                            f"{DEFAULT_DYNAMICS_HOOK} is not available; pass --dynamics-hook "
+                            "MODULE:FUNC")
         return None
 
 
