@@ -1,0 +1,67 @@
+"""Stage-3 settings: one frozen dataclass with units and the reason for each weight."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+
+@dataclass(frozen=True, kw_only=True)
+class Stage3Config:
+    """Time grid, cost weights (paper eq. 10), constraints and CSQP settings of Stage 3."""
+
+    #: Knot spacing [s]. 40 ms keeps a 15 s plan at 375 knots (the REFERENCE probe: 500
+    #: knots at 30 ms cost ~1.3 s per CSQP iteration on one core).
+    dt: float = 0.04
+
+    # --- costs (eq. 10); positions in m, angles in rad -------------------------------
+    #: Frame tracking of the Stage-2 guides, w_goal (per knot).
+    w_goal: float = 1e3
+    #: Terminal frame tracking, w_goal_N: the plan must end where the guides end.
+    w_goal_terminal: float = 1e4
+    #: Relative weight of the torso in frame tracking (its guide is coarse).
+    torso_weight: float = 0.3
+    #: Orientation tracking of feet towards their next contact surface (rad^-2).
+    w_foot_orientation: float = 1e2
+    #: State regularisation to the IK reference, w_xReg: keeps posture near the seed.
+    w_xreg: float = 1.0
+    w_xreg_terminal: float = 1e2
+    #: Per-component weights of W_x: base position, base orientation, joints, base
+    #: linear velocity, base angular velocity, joint velocities.
+    wx_base_position: float = 0.0
+    wx_base_orientation: float = 10.0
+    wx_joint: float = 1.0
+    wx_base_velocity: float = 1.0
+    wx_joint_velocity: float = 1.0
+    #: Torque regularisation, w_uReg [1/(N m)^2].
+    w_ureg: float = 1e-3
+
+    # --- contacts ---------------------------------------------------------------------
+    #: "barrier": friction cones as a quadratic-barrier cost (the paper); "hard": as
+    #: CSQP inequality constraints.
+    friction: Literal["barrier", "hard"] = "barrier"
+    w_friction_barrier: float = 1.0
+    #: Facets of the linearised palm/knee friction cone (inner approximation).
+    friction_facets: int = 4
+    #: Baumgarte gains of the contact models (position, velocity).
+    contact_gains: tuple[float, float] = (0.0, 50.0)
+
+    # --- collisions (eq. 9) -------------------------------------------------------------
+    #: Signed-distance lower bound of every collision pair [m].
+    collision_margin: float = 0.005
+    #: A pair enters pass 2 at a knot when its pass-1 distance there is below this [m]
+    #: (an active-set heuristic; the feasibility check still measures every pair).
+    collision_activation: float = 0.08
+    self_collision: bool = True
+    environment_collision: bool = True
+
+    # --- solver (mim_solvers.SolverCSQP) ----------------------------------------------
+    #: Pass 1 (dynamics, guides, limits; no collisions). False = the "w/o dyn pass"
+    #: ablation: the collision pass starts from the seed.
+    dynamic_pass: bool = True
+    max_iter_pass1: int = 60
+    max_iter_pass2: int = 40
+    termination_tolerance: float = 1e-3
+    max_qp_iters: int = 200
+    eps_abs: float = 1e-4
+    eps_rel: float = 0.0

@@ -1,0 +1,268 @@
+"""Stage 3 inputs and the crocoddyl optimal control problem (paper §IV-C, eq. 2, 9, 10).
+
+One action model per knot, contact-phase dependent:
+``DifferentialActionModelContactFwdDynamics`` with 6D foot contacts and 3D palm/knee
+contacts on the scheduled surfaces, Euler-integrated at ``config.dt``. Costs (eq. 10):
+frame tracking of the Stage-2 guides (non-contact frames), foot orientation towards the
+next contact surface, state regularisation to the IK reference, torque regularisation.
+Constraints (``ConstraintModelManager``, hard in CSQP): joint position and velocity
+limits, torque limits, optional hard friction cones, and — in pass 2 — signed-distance
+collision constraints ``d(A, B) >= margin`` (eq. 9, `collision_residual`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import crocoddyl
+import numpy as np
+import pinocchio as pin
+
+from cwbp_gym.robot import g1
+from cwbp_gym.robot.collision_model import REFINED_SET
+from cwbp_planner.stage3.collision_residual import ResidualModelCollisionDistances
+from cwbp_planner.stage3.config import Stage3Config
+
+FOOT_HALF_SIZE = tuple(REFINED_SET.by_name()["left_foot"].half[:2])  # [m] support rectangle
+
+
+@dataclass(frozen=True, kw_only=True)
+class SurfaceContact:
+    """A planning frame held on a contact surface during a phase.
+
+    ``rotation`` (3, 3) is the surface frame in the world, its third column the surface
+    normal; feet (6D contacts) are held at this orientation.
+    """
+
+    frame: str
+    position: np.ndarray  # (3,) [m], world
+    rotation: np.ndarray  # (3, 3)
+    mu: float
+    surface: str = ""  # the surface's name (its obstacle is exempt from collisions)
+    obstacle: str = ""  # the obstacle carrying the surface ("" for the floor)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Stage3Phase:
+    duration: float  # [s]
+    contacts: tuple[SurfaceContact, ...]
+
+
+@dataclass(frozen=True, kw_only=True)
+class EnvironmentObstacle:
+    """A convex obstacle for collision constraints: a coal shape at a world placement."""
+
+    name: str
+    shape: object  # coal.CollisionGeometry
+    placement: object  # pinocchio.SE3
+
+
+@dataclass(frozen=True, kw_only=True)
+class Stage3Problem:
+    """Everything Stage 3 needs: the contact schedule, the guides and the IK reference."""
+
+    phases: tuple[Stage3Phase, ...]
+    x0: np.ndarray  # (nq + nv,) Pinocchio state
+    #: Guide positions of the planning frames at time t [s]: {frame: (3,)}.
+    frame_reference: Callable[[float], dict[str, np.ndarray]]
+    #: IK reference state (nq + nv,) at time t [s].
+    state_reference: Callable[[float], np.ndarray]
+    obstacles: tuple[EnvironmentObstacle, ...] = ()
+    #: Frames tracked by the guides (default: all planning frames).
+    tracked_frames: tuple[str, ...] = tuple(g1.PLANNING_FRAMES)
+
+    @property
+    def duration(self) -> float:
+        return float(sum(p.duration for p in self.phases))
+
+    def knot_times(self, dt: float) -> np.ndarray:
+        """Knot times (N + 1,) [s] on a grid of ``dt`` covering the schedule."""
+        n = max(1, round(self.duration / dt))
+        return np.arange(n + 1) * dt
+
+    def phase_at(self, t: float) -> int:
+        """Index of the phase active at time ``t`` [s] (the last one at the end)."""
+        ends = np.cumsum([p.duration for p in self.phases])
+        return int(min(np.searchsorted(ends, t + 1e-9, side="right"), len(self.phases) - 1))
+
+
+@dataclass
+class RobotContext:
+    """Pinocchio model, crocoddyl state/actuation and the collision geometry model."""
+
+    model: object
+    state: object
+    actuation: object
+    geometry: object  # pinocchio.GeometryModel: refined robot set + obstacles
+    self_pairs: list[int] = field(default_factory=list)
+    env_pairs: list[tuple[int, str, str]] = field(default_factory=list)  # (pair id, prim, obst)
+
+    @classmethod
+    def build(cls, obstacles: Sequence[EnvironmentObstacle] = ()) -> RobotContext:
+        from cwbp_gym.robot.pinocchio_model import build_collision_model, build_pinocchio_model
+
+        model = build_pinocchio_model()
+        state = crocoddyl.StateMultibody(model)
+        geometry = build_collision_model(model, REFINED_SET)
+        ctx = cls(model, state, crocoddyl.ActuationModelFloatingBase(state), geometry)
+        ctx.self_pairs = list(range(len(geometry.collisionPairs)))
+        robot_ids = list(range(len(geometry.geometryObjects)))
+        for obs in obstacles:
+            oid = geometry.addGeometryObject(
+                pin.GeometryObject(obs.name, 0, 0, obs.placement, obs.shape)
+            )
+            for rid in robot_ids:
+                geometry.addCollisionPair(pin.CollisionPair(rid, oid))
+                prim = geometry.geometryObjects[rid].name
+                ctx.env_pairs.append((len(geometry.collisionPairs) - 1, prim, obs.name))
+        return ctx
+
+    @property
+    def effort(self) -> np.ndarray:
+        specs = g1.joint_specs()
+        return np.array([specs[j].effort for j in g1.actuated_joints()])
+
+
+def contact_primitives(frame: str) -> set[str]:
+    """Refined primitives on the link of planning frame ``frame`` (exempt from collisions
+    with the obstacle it touches)."""
+    link = g1.PLANNING_FRAMES[frame].link
+    return {p.name for p in REFINED_SET.primitives if p.parent == link}
+
+
+def _limits_constraint(ctx: RobotContext) -> crocoddyl.ConstraintModelResidual:
+    """Joint position and velocity limits as bounds on ``diff(x_neutral, x)``."""
+    m, nu = ctx.model, ctx.actuation.nu
+    x_neutral = np.concatenate([pin.neutral(m), np.zeros(m.nv)])
+    inf = np.full(6, np.inf)
+    lb = np.concatenate([-inf, m.lowerPositionLimit[7:], -inf, -m.velocityLimit[6:]])
+    ub = np.concatenate([inf, m.upperPositionLimit[7:], inf, m.velocityLimit[6:]])
+    residual = crocoddyl.ResidualModelState(ctx.state, x_neutral, nu)
+    return crocoddyl.ConstraintModelResidual(ctx.state, residual, lb, ub)
+
+
+def _add_contacts(ctx, cfg, phase, contacts, costs, constraints) -> None:
+    state, nu, m = ctx.state, ctx.actuation.nu, ctx.model
+    gains = np.asarray(cfg.contact_gains)
+    for c in phase.contacts:
+        fid = m.getFrameId(c.frame)
+        rot = np.asarray(c.rotation)
+        if c.frame in g1.FOOT_FRAMES:
+            model = crocoddyl.ContactModel6D(
+                state, fid, pin.SE3(rot, np.asarray(c.position)), pin.LOCAL_WORLD_ALIGNED, nu, gains
+            )
+            cone = crocoddyl.WrenchCone(rot, c.mu, np.asarray(FOOT_HALF_SIZE))
+            residual = crocoddyl.ResidualModelContactWrenchCone(state, fid, cone, nu)
+        else:
+            model = crocoddyl.ContactModel3D(
+                state, fid, np.asarray(c.position), pin.LOCAL_WORLD_ALIGNED, nu, gains
+            )
+            cone = crocoddyl.FrictionCone(rot, c.mu, cfg.friction_facets, True)
+            residual = crocoddyl.ResidualModelContactFrictionCone(state, fid, cone, nu)
+        contacts.addContact(c.frame, model)
+        if cfg.friction == "hard":
+            constraints.addConstraint(
+                f"{c.frame}_friction",
+                crocoddyl.ConstraintModelResidual(state, residual, cone.lb, cone.ub),
+            )
+        else:
+            barrier = crocoddyl.ActivationModelQuadraticBarrier(
+                crocoddyl.ActivationBounds(cone.lb, cone.ub)
+            )
+            costs.addCost(
+                f"{c.frame}_friction",
+                crocoddyl.CostModelResidual(state, barrier, residual),
+                cfg.w_friction_barrier,
+            )
+
+
+def _next_foot_rotation(problem: Stage3Problem, frame: str, phase: int) -> np.ndarray | None:
+    for p in problem.phases[phase:]:
+        for c in p.contacts:
+            if c.frame == frame:
+                return np.asarray(c.rotation)
+    return None
+
+
+def knot_model(
+    ctx: RobotContext,
+    cfg: Stage3Config,
+    problem: Stage3Problem,
+    t: float,
+    *,
+    terminal: bool = False,
+    collision_pairs: Sequence[int] = (),
+) -> crocoddyl.IntegratedActionModelEuler:
+    """The action model of the knot at time ``t`` [s] (``collision_pairs``: geometry pair
+    ids constrained at this knot)."""
+    state, nu, m = ctx.state, ctx.actuation.nu, ctx.model
+    k_phase = problem.phase_at(t)
+    phase = problem.phases[k_phase]
+    contacts = crocoddyl.ContactModelMultiple(state, nu)
+    costs = crocoddyl.CostModelSum(state, nu)
+    constraints = crocoddyl.ConstraintModelManager(state, nu)
+    _add_contacts(ctx, cfg, phase, contacts, costs, constraints)
+
+    in_contact = {c.frame for c in phase.contacts}
+    w_goal = cfg.w_goal_terminal if terminal else cfg.w_goal
+    refs = problem.frame_reference(t)
+    for frame in problem.tracked_frames:
+        if frame in in_contact:
+            continue
+        residual = crocoddyl.ResidualModelFrameTranslation(
+            state, m.getFrameId(frame), np.asarray(refs[frame]), nu
+        )
+        weight = w_goal * (cfg.torso_weight if frame == "torso" else 1.0)
+        costs.addCost(f"{frame}_goal", crocoddyl.CostModelResidual(state, residual), weight)
+        if frame in g1.FOOT_FRAMES:
+            rot = _next_foot_rotation(problem, frame, k_phase)
+            if rot is not None:
+                r = crocoddyl.ResidualModelFrameRotation(state, m.getFrameId(frame), rot, nu)
+                costs.addCost(
+                    f"{frame}_orientation",
+                    crocoddyl.CostModelResidual(state, r),
+                    cfg.w_foot_orientation,
+                )
+
+    nj = m.nv - 6
+    wx = np.concatenate([
+        np.full(3, cfg.wx_base_position), np.full(3, cfg.wx_base_orientation),
+        np.full(nj, cfg.wx_joint), np.full(3, cfg.wx_base_velocity),
+        np.full(3, cfg.wx_base_velocity), np.full(nj, cfg.wx_joint_velocity),
+    ])  # fmt: skip
+    xreg = crocoddyl.ResidualModelState(state, problem.state_reference(t), nu)
+    costs.addCost(
+        "x_reg",
+        crocoddyl.CostModelResidual(state, crocoddyl.ActivationModelWeightedQuad(wx**2), xreg),
+        cfg.w_xreg_terminal if terminal else cfg.w_xreg,
+    )
+    constraints.addConstraint("joint_limits", _limits_constraint(ctx))
+    if not terminal:
+        u = crocoddyl.ResidualModelControl(state, nu)
+        costs.addCost("u_reg", crocoddyl.CostModelResidual(state, u), cfg.w_ureg)
+        constraints.addConstraint(
+            "torque_limits", crocoddyl.ConstraintModelResidual(state, u, -ctx.effort, ctx.effort)
+        )
+    if collision_pairs:
+        n = len(collision_pairs)
+        residual = ResidualModelCollisionDistances(state, nu, ctx.geometry, collision_pairs)
+        constraints.addConstraint(
+            "collisions",
+            crocoddyl.ConstraintModelResidual(
+                state, residual, np.full(n, cfg.collision_margin), np.full(n, np.inf)
+            ),
+        )
+    dam = crocoddyl.DifferentialActionModelContactFwdDynamics(
+        state, ctx.actuation, contacts, costs, constraints, 0.0, True
+    )
+    return crocoddyl.IntegratedActionModelEuler(dam, 0.0 if terminal else cfg.dt)
+
+
+def exempt_pairs(ctx: RobotContext, phase: Stage3Phase) -> set[int]:
+    """Environment pairs not constrained during ``phase``: contact frames' primitives vs
+    the obstacle whose surface they touch."""
+    touching = {
+        (p, c.obstacle) for c in phase.contacts if c.obstacle for p in contact_primitives(c.frame)
+    }
+    return {pid for pid, prim, obs in ctx.env_pairs if (prim, obs) in touching}

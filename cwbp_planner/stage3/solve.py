@@ -1,0 +1,159 @@
+"""Stage 3 solve: ``mim_solvers.SolverCSQP`` in two passes (paper §IV-D).
+
+Pass 1 tracks the guides under dynamics, limits and (barrier or hard) friction, without
+collision constraints. Pass 2 rebuilds the problem with the signed-distance constraints
+of every pair that comes within ``collision_activation`` of contact at a knot of the
+pass-1 solution, and warm-starts a new solver from pass 1.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import coal
+import crocoddyl
+import mim_solvers
+import numpy as np
+import pinocchio as pin
+
+from cwbp_planner.stage3.config import Stage3Config
+from cwbp_planner.stage3.problem import RobotContext, Stage3Problem, exempt_pairs, knot_model
+
+
+@dataclass
+class PassStats:
+    iterations: int = 0
+    converged: bool = False
+    solve_time: float = 0.0  # [s]
+    kkt: float = float("nan")
+    constraint_norm: float = float("nan")
+    collision_constraints: int = 0
+
+
+@dataclass
+class Stage3Result:
+    """A Stage-3 trajectory: knots (N + 1), controls (N), contact forces per frame."""
+
+    t: np.ndarray  # (N + 1,) [s]
+    xs: np.ndarray  # (N + 1, nq + nv) Pinocchio state
+    us: np.ndarray  # (N, nu) [N m]
+    forces: dict[str, np.ndarray]  # frame -> (N, 6) world-aligned wrench [N, N m] (0 if free)
+    phase_index: np.ndarray  # (N + 1,) int
+    passes: dict[str, PassStats] = field(default_factory=dict)
+
+
+def pair_distances(ctx: RobotContext, q: np.ndarray, pair_ids: list[int]) -> np.ndarray:
+    """Signed distances [m] (len(pair_ids),) of geometry pairs at configuration ``q``."""
+    data, gdata = ctx.model.createData(), ctx.geometry.createData()
+    pin.updateGeometryPlacements(ctx.model, data, ctx.geometry, gdata, q)
+    request = coal.DistanceRequest()
+    request.enable_signed_distance = True
+    out = np.empty(len(pair_ids))
+    for i, pid in enumerate(pair_ids):
+        pair = ctx.geometry.collisionPairs[pid]
+        a, b = ctx.geometry.geometryObjects[pair.first], ctx.geometry.geometryObjects[pair.second]
+        result = coal.DistanceResult()
+        coal.distance(a.geometry, gdata.oMg[pair.first], b.geometry, gdata.oMg[pair.second],
+                      request, result)  # fmt: skip
+        out[i] = result.min_distance
+    return out
+
+
+def _solver(problem: crocoddyl.ShootingProblem, cfg: Stage3Config) -> mim_solvers.SolverCSQP:
+    solver = mim_solvers.SolverCSQP(problem)
+    solver.termination_tolerance = cfg.termination_tolerance
+    solver.max_qp_iters = cfg.max_qp_iters
+    solver.eps_abs, solver.eps_rel = cfg.eps_abs, cfg.eps_rel
+    solver.with_callbacks = False
+    return solver
+
+
+def _run(solver, xs, us, max_iter: int, stats: PassStats) -> None:
+    t0 = time.perf_counter()
+    stats.converged = bool(solver.solve(list(xs), list(us), max_iter, False))
+    stats.solve_time = time.perf_counter() - t0
+    stats.iterations = int(solver.iter)
+    stats.kkt, stats.constraint_norm = float(solver.KKT), float(solver.constraint_norm)
+
+
+def active_collision_pairs(
+    ctx: RobotContext, cfg: Stage3Config, problem: Stage3Problem, ts: np.ndarray, xs: np.ndarray
+) -> list[list[int]]:
+    """Per knot, the pair ids whose distance is below ``collision_activation``."""
+    candidates: list[int] = []
+    if cfg.self_collision:
+        candidates += ctx.self_pairs
+    if cfg.environment_collision:
+        candidates += [pid for pid, _, _ in ctx.env_pairs]
+    nq = ctx.model.nq
+    active = []
+    for t, x in zip(ts, xs, strict=True):
+        exempt = exempt_pairs(ctx, problem.phases[problem.phase_at(t)])
+        ids = [p for p in candidates if p not in exempt]
+        d = pair_distances(ctx, x[:nq], ids)
+        active.append([p for p, di in zip(ids, d, strict=True) if di < cfg.collision_activation])
+    return active
+
+
+def build_shooting_problem(ctx, cfg, problem, ts, pairs_per_knot=None):
+    pairs_per_knot = pairs_per_knot or [[] for _ in ts]
+    running = [
+        knot_model(ctx, cfg, problem, t, collision_pairs=pairs_per_knot[k])
+        for k, t in enumerate(ts[:-1])
+    ]
+    terminal = knot_model(
+        ctx, cfg, problem, ts[-1], terminal=True, collision_pairs=pairs_per_knot[-1]
+    )
+    return crocoddyl.ShootingProblem(np.asarray(problem.x0), running, terminal)
+
+
+def _forces(ctx, shooting, xs, us, frames) -> dict[str, np.ndarray]:
+    out = {f: np.zeros((len(us), 6)) for f in frames}
+    for k, m in enumerate(shooting.runningModels):
+        d = m.createData()
+        m.calc(d, xs[k], us[k])
+        for name, cd in d.differential.multibody.contacts.contacts.todict().items():
+            out[name][k] = cd.f.vector
+    return out
+
+
+def solve_stage3(
+    problem: Stage3Problem, cfg: Stage3Config, ctx: RobotContext | None = None
+) -> Stage3Result:
+    """Solve Stage 3 for ``problem`` (the seed: IK reference states and quasi-static
+    torques)."""
+    ctx = ctx or RobotContext.build(problem.obstacles)
+    ts = problem.knot_times(cfg.dt)
+    xs0 = [np.asarray(problem.state_reference(t), dtype=float) for t in ts]
+    xs0[0] = np.asarray(problem.x0, dtype=float)
+    shooting = build_shooting_problem(ctx, cfg, problem, ts)
+    us0 = shooting.quasiStatic(xs0[:-1])
+    passes: dict[str, PassStats] = {}
+
+    xs, us = xs0, us0
+    if cfg.dynamic_pass:
+        stats = passes.setdefault("pass1", PassStats())
+        solver = _solver(shooting, cfg)
+        _run(solver, xs, us, cfg.max_iter_pass1, stats)
+        xs, us = [np.array(x) for x in solver.xs], [np.array(u) for u in solver.us]
+
+    if cfg.self_collision or cfg.environment_collision:
+        active = active_collision_pairs(ctx, cfg, problem, ts, np.asarray(xs))
+        n_active = sum(len(a) for a in active)
+        if n_active:
+            stats = passes.setdefault("pass2", PassStats(collision_constraints=n_active))
+            shooting = build_shooting_problem(ctx, cfg, problem, ts, active)
+            solver = _solver(shooting, cfg)
+            _run(solver, xs, us, cfg.max_iter_pass2, stats)
+            xs, us = [np.array(x) for x in solver.xs], [np.array(u) for u in solver.us]
+
+    frames = sorted({c.frame for p in problem.phases for c in p.contacts})
+    return Stage3Result(
+        t=ts,
+        xs=np.asarray(xs),
+        us=np.asarray(us),
+        forces=_forces(ctx, shooting, xs, us, frames),
+        phase_index=np.array([problem.phase_at(t) for t in ts]),
+        passes=passes,
+    )

@@ -1,0 +1,152 @@
+"""Stage 3 on flat ground: a two-phase plan (double support, then the right foot lifts),
+checked independently; collision residual Jacobians; pass 2 against pass 1."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+pin = pytest.importorskip("pinocchio")
+crocoddyl = pytest.importorskip("crocoddyl")
+pytest.importorskip("mim_solvers")
+
+from cwbp_gym.robot import g1  # noqa: E402
+from cwbp_planner.feasibility import CONE_TOL, check_plan  # noqa: E402
+from cwbp_planner.initialisation import schedule_reference  # noqa: E402
+from cwbp_planner.stage3 import (  # noqa: E402
+    RobotContext,
+    Stage3Config,
+    Stage3Phase,
+    Stage3Problem,
+    SurfaceContact,
+    solve_stage3,
+)
+from cwbp_planner.stage3.collision_residual import ResidualModelCollisionDistances  # noqa: E402
+
+SWING = 1.0  # [s] per phase
+LIFT = 0.08  # [m] swing-foot height
+
+
+@pytest.fixture(scope="module")
+def ctx():
+    return RobotContext.build()
+
+
+def _two_phase_problem(ctx, *, palm_shift: float = 0.0) -> Stage3Problem:
+    """Double support (CoM moves over the left foot), then single support while the
+    right foot and knee lift by ``LIFT``. ``palm_shift`` [m] drags both palm guides towards
+    +y (into the torso for the right palm: a case built to collide)."""
+    m = ctx.model
+    data = m.createData()
+    q0 = pin.neutral(m)
+    q0[7:] = g1.standing_joint_positions()
+    pin.framesForwardKinematics(m, data, q0)
+    q0[2] -= min(data.oMf[m.getFrameId(f)].translation[2] for f in g1.FOOT_FRAMES)
+    pin.framesForwardKinematics(m, data, q0)
+    p0 = {f: data.oMf[m.getFrameId(f)].translation.copy() for f in g1.PLANNING_FRAMES}
+    eye = np.eye(3)
+
+    def on_floor(frame: str) -> SurfaceContact:
+        return SurfaceContact(frame=frame, position=p0[frame], rotation=eye, mu=0.7)
+
+    def guide(t: float) -> dict[str, np.ndarray]:
+        ref = {f: p.copy() for f, p in p0.items()}
+        shift = 0.5 - 0.5 * np.cos(np.pi * min(t / SWING, 1.0))
+        ref["torso"][1] += shift * (p0["left_foot"][1] - 0.01)
+        for palm in g1.PALM_FRAMES:
+            ref[palm][1] += shift * palm_shift
+        if t > SWING:
+            bump = LIFT * np.sin(np.pi * min((t - SWING) / SWING, 1.0))
+            ref["right_foot"][2] += bump
+            ref["right_knee"][2] += bump
+        return ref
+
+    tracked = ("torso", "right_foot", "right_knee") + (g1.PALM_FRAMES if palm_shift else ())
+    problem = Stage3Problem(
+        phases=(
+            Stage3Phase(duration=SWING, contacts=(on_floor("left_foot"), on_floor("right_foot"))),
+            Stage3Phase(duration=SWING, contacts=(on_floor("left_foot"),)),
+        ),
+        x0=np.concatenate([q0, np.zeros(m.nv)]),
+        frame_reference=guide,
+        state_reference=lambda t: np.concatenate([q0, np.zeros(m.nv)]),
+        tracked_frames=tracked,
+    )
+    reference, _, _ = schedule_reference(m, q0, problem.phases, guide)
+    return dataclasses.replace(problem, state_reference=reference)
+
+
+CFG = Stage3Config(self_collision=False, environment_collision=False)
+
+
+@pytest.mark.parametrize("friction", ["hard", "barrier"])
+def test_two_phase_plan_passes_independent_feasibility_check(ctx, friction):
+    problem = _two_phase_problem(ctx)
+    cfg = dataclasses.replace(CFG, friction=friction)
+    result = solve_stage3(problem, cfg, ctx)
+    assert result.passes["pass1"].converged
+    report = check_plan(ctx, problem, result.t, result.xs, result.us,
+                        kd=cfg.contact_gains[1], dt=cfg.dt)  # fmt: skip
+    assert report.feasible, report.reason
+    assert report.torque_violation <= 1e-3 and report.cone_violation <= CONE_TOL
+    # The independent dynamics gives the solver's contact forces.
+    for frame, wrench in report.forces.items():
+        np.testing.assert_allclose(wrench, result.forces[frame], atol=1e-2)
+    # Physics: the right foot carries nothing once lifted, and rises to the guide height.
+    lifted = result.t[:-1] > SWING
+    assert np.abs(result.forces["right_foot"][lifted]).max() == 0.0
+    data = ctx.model.createData()
+    heights = []
+    for x in result.xs:
+        pin.framesForwardKinematics(ctx.model, data, x[: ctx.model.nq])
+        heights.append(data.oMf[ctx.model.getFrameId("right_foot")].translation[2])
+    assert max(heights) == pytest.approx(LIFT, abs=0.02)
+    # Weight is carried: mean vertical force over double support equals m g within 5 %.
+    ds = ~lifted
+    fz = result.forces["left_foot"][ds, 2] + result.forces["right_foot"][ds, 2]
+    assert fz.mean() == pytest.approx(g1.TOTAL_MASS_29DOF * 9.81, rel=0.05)
+
+
+def test_collision_residual_jacobian_matches_finite_differences(ctx):
+    m = ctx.model
+    residual = ResidualModelCollisionDistances(ctx.state, 27, ctx.geometry, ctx.self_pairs)
+
+    def evaluate(q):
+        data = m.createData()
+        rdata = residual.createData(crocoddyl.DataCollectorMultibody(data))
+        pin.forwardKinematics(m, data, q)
+        pin.computeJointJacobians(m, data, q)
+        x = np.concatenate([q, np.zeros(m.nv)])
+        residual.calc(rdata, x)
+        residual.calcDiff(rdata, x)
+        return rdata.r.copy(), rdata.Rx[:, : m.nv].copy()
+
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        q = pin.randomConfiguration(m)
+        q[:3] = rng.uniform(-1, 1, 3)
+        r, jac = evaluate(q)
+        assert np.isfinite(r).all()
+        eps, fd = 1e-6, np.zeros_like(jac)
+        for i in range(m.nv):
+            dq = np.zeros(m.nv)
+            dq[i] = eps
+            fd[:, i] = (
+                evaluate(pin.integrate(m, q, dq))[0] - evaluate(pin.integrate(m, q, -dq))[0]
+            ) / (2 * eps)
+        np.testing.assert_allclose(jac, fd, atol=1e-6)
+
+
+def test_pass_two_reduces_penetration_of_pass_one(ctx):
+    problem = _two_phase_problem(ctx, palm_shift=0.11)  # right palm guide into the torso
+    cfg1 = dataclasses.replace(CFG, friction="hard")
+    pass1 = solve_stage3(problem, cfg1, ctx)
+    before = check_plan(ctx, problem, pass1.t, pass1.xs, pass1.us, kd=50.0, dt=cfg1.dt)
+    assert before.max_penetration > 0.02  # the case collides without pass 2
+    cfg2 = dataclasses.replace(cfg1, self_collision=True, max_iter_pass2=15)
+    both = solve_stage3(problem, cfg2, ctx)
+    assert both.passes["pass2"].collision_constraints > 0
+    after = check_plan(ctx, problem, both.t, both.xs, both.us, kd=50.0, dt=cfg2.dt)
+    assert after.max_penetration < 0.8 * before.max_penetration
