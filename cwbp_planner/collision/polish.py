@@ -1,0 +1,135 @@
+"""Newton polishing of interior-point solutions on their identified active set.
+
+Where a contact is curved, the objective α is flat to second order along the contact's
+tangent plane, so an interior-point iterate with duality gap ``ε`` has contact point and
+multipliers accurate only to ``O(√ε)`` (seen identically with Clarabel). The exact optimum
+solves a smooth square system once the active set is known; a few Newton steps on it,
+started from the IPM point, converge quadratically to rounding.
+
+With ``s(z) = h - G z``: an LP row is active if ``λ_j > s_j``; a 4-D cone block is active if
+``λ_0 > s_0 - ‖s_1‖`` (its ``s`` then lies on the boundary and ``λ = t J s``, ``J =
+diag(1, -1, -1, -1)``, ``t ≥ 0``; blocks never sit at the apex because ``α > 0``). Unknowns
+``(z, t, λ_lp)``; equations
+
+    Σ_k t_k G_kᵀ J s_k + G_lpᵀ λ_lp + c = 0,   ½ s_kᵀ J s_k = 0 (active k),  s_j = 0 (active j)
+
+and ``t_k = 0`` / ``λ_j = 0`` for inactive ones. Where the multipliers are not unique (a
+polytope vertex shared by more than three faces, parallel faces) the system is
+rank-deficient but consistent and minimum-norm (pseudo-inverse) steps are used. A polished
+solution is kept only if the residual falls below ``1e-12 (1 + max(t, λ))`` with
+``t, λ ≥ 0`` and the inactive rows feasible; else the IPM solution stands (e.g. a contact
+feature about to change).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cwbp_planner.collision.socp import SocpSolution
+
+__all__ = ["polish"]
+
+_JN = np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def _jacobian(t, g_q, jsg, g_lp, act_q, act_lp) -> np.ndarray:
+    """Jacobian (N, n + k + l, n + k + l) of the polishing system in ``(z, t, λ_lp)``."""
+    nb, n_soc, _, n = g_q.shape
+    n_lp = g_lp.shape[1]
+    jac = np.zeros((nb, n + n_soc + n_lp, n + n_soc + n_lp))
+    jac[:, :n, :n] = -np.einsum("nk,nkji,j,nkjl->nil", t, g_q, _JN, g_q)
+    jac[:, :n, n : n + n_soc] = np.swapaxes(jsg, 1, 2)
+    jac[:, :n, n + n_soc :] = np.swapaxes(g_lp, 1, 2)
+    jac[:, n : n + n_soc, :n] = np.where(act_q[..., None], -jsg, 0.0)
+    jac[:, n : n + n_soc, n : n + n_soc] = np.where(act_q[:, None, :], 0.0, np.eye(n_soc))
+    jac[:, n + n_soc :, :n] = np.where(act_lp[..., None], -g_lp, 0.0)
+    jac[:, n + n_soc :, n + n_soc :] = np.where(act_lp[:, None, :], 0.0, np.eye(n_lp))
+    return jac
+
+
+def _solve(jac: np.ndarray, res: np.ndarray, minimum_norm: bool) -> np.ndarray:
+    """Newton steps (N, size): LU, or the minimum-norm (pseudo-inverse) step for the
+    rank-deficient but consistent systems of non-unique multipliers; 0 if singular."""
+    if minimum_norm:
+        return np.einsum("nij,nj->ni", np.linalg.pinv(jac, rcond=1e-11), res)
+    try:
+        return np.linalg.solve(jac, res[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        det = np.linalg.det(jac)
+        ok = np.isfinite(det) & (det != 0.0)
+        step = np.zeros_like(res)
+        step[ok] = np.linalg.solve(jac[ok], res[ok][..., None])[..., 0]
+        return step
+
+
+def _newton(c, G, h, n_lp, n_soc, sol, steps, tol, minimum_norm):
+    """Newton iterations from ``sol``; returns ``(z, s, λ, good)``."""
+    nb, _, n = G.shape
+    g_lp, g_q = G[:, :n_lp], G[:, n_lp:].reshape(nb, n_soc, 4, n)
+    h_lp, h_q = h[:, :n_lp], h[:, n_lp:].reshape(nb, n_soc, 4)
+    s0 = h - np.einsum("nmi,ni->nm", G, sol.z)
+    sq0, lq0 = s0[:, n_lp:].reshape(nb, n_soc, 4), sol.lam[:, n_lp:].reshape(nb, n_soc, 4)
+    act_lp = sol.lam[:, :n_lp] > s0[:, :n_lp]
+    act_q = lq0[..., 0] > sq0[..., 0] - np.linalg.norm(sq0[..., 1:], axis=-1)
+    z = sol.z.copy()
+    t = np.where(act_q, lq0[..., 0] / sq0[..., 0], 0.0)
+    lam_lp = np.where(act_lp, sol.lam[:, :n_lp], 0.0)
+    for it in range(steps + 1):
+        s_lp = h_lp - np.einsum("nmi,ni->nm", g_lp, z)
+        s_q = h_q - np.einsum("nkji,ni->nkj", g_q, z)
+        js = s_q * _JN  # (N, k, 4)
+        jsg = np.einsum("nkj,nkji->nki", js, g_q)  # (Js_k)ᵀ G_k  (N, k, n)
+        f1 = np.einsum("nk,nki->ni", t, jsg) + np.einsum("nj,nji->ni", lam_lp, g_lp) + c
+        f2 = np.where(act_q, 0.5 * np.einsum("nkj,nkj->nk", s_q, js), t)
+        f3 = np.where(act_lp, s_lp, lam_lp)
+        res = np.concatenate([f1, f2, f3], axis=1)
+        rnorm = np.linalg.norm(res, axis=1)
+        todo = np.flatnonzero(rnorm > 1e-2 * tol)  # the converged ones are left alone
+        if it == steps or todo.size == 0:
+            break
+        jac = _jacobian(t[todo], g_q[todo], jsg[todo], g_lp[todo], act_q[todo], act_lp[todo])
+        step = _solve(jac, res[todo], minimum_norm)
+        z[todo] -= step[:, :n]
+        t[todo] -= step[:, n : n + n_soc]
+        lam_lp[todo] -= step[:, n + n_soc :]
+    feas_lp = np.all(act_lp | (s_lp >= -tol), axis=1)
+    gap_q = s_q[..., 0] - np.linalg.norm(s_q[..., 1:], axis=-1)
+    feas_q = np.all(act_q | (gap_q >= -tol), axis=1)
+    scale = 1.0 + np.maximum(
+        np.abs(t).max(axis=1, initial=0.0), np.abs(lam_lp).max(axis=1, initial=0.0)
+    )
+    good = (rnorm <= tol * scale) & feas_lp & feas_q
+    good &= np.all(t >= -tol, axis=1) & np.all(lam_lp >= -tol, axis=1)
+    lam = np.concatenate([lam_lp, (t[..., None] * js).reshape(nb, -1)], axis=1)
+    s = np.concatenate([s_lp, s_q.reshape(nb, -1)], axis=1)
+    return z, s, lam, good
+
+
+def polish(
+    c: np.ndarray,
+    G: np.ndarray,
+    h: np.ndarray,
+    n_lp: int,
+    n_soc: int,
+    sol: SocpSolution,
+    *,
+    steps: int = 4,
+    tol: float = 1e-12,
+) -> tuple[SocpSolution, np.ndarray]:
+    """Polish ``sol`` of `cwbp_planner.collision.socp.solve_socp`; returns it and a mask (N,)
+    of the polished problems (the others keep the IPM solution)."""
+    z, s, lam = sol.z.copy(), sol.s.copy(), sol.lam.copy()
+    good = np.zeros(G.shape[0], dtype=bool)
+    todo = np.arange(G.shape[0])
+    with np.errstate(all="ignore"):
+        for minimum_norm in (False, True):  # LU for all, then pseudo-inverse for the rest
+            if todo.size == 0:
+                break
+            part = SocpSolution(sol.z[todo], sol.s[todo], sol.lam[todo], sol.iterations[todo])
+            zp, sp, lp, ok = _newton(
+                c, G[todo], h[todo], n_lp, n_soc, part, steps, tol, minimum_norm
+            )
+            idx = todo[ok]
+            z[idx], s[idx], lam[idx], good[idx] = zp[ok], sp[ok], lp[ok], True
+            todo = todo[~ok]
+    return SocpSolution(z, s, lam, sol.iterations), good
