@@ -1,0 +1,36 @@
+"""The residual action: validation (MuJoCo zeroes every control on one NaN, so a bad action
+must fail loudly) and the joint targets it sets."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["joint_targets", "validate_action"]
+
+
+def validate_action(action: object, nu: int) -> np.ndarray:
+    """``action`` as a float64 (nu,) array clipped to [-1, 1].
+
+    Raises ValueError naming the expected and given shape, or the indices of non-finite
+    entries.
+    """
+    try:
+        a = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"action must be a ({nu},) array of numbers: {exc}") from None
+    if a.shape != (nu,):
+        raise ValueError(f"action has shape {a.shape}, expected ({nu},)")
+    if not math.isfinite(a.sum()):  # fast path; a sum can overflow on finite entries
+        bad = np.flatnonzero(~np.isfinite(a))
+        if bad.size:
+            raise ValueError(
+                f"action has non-finite entries at indices {bad.tolist()}: {a[bad].tolist()}"
+            )
+    return np.minimum(np.maximum(a, -1.0), 1.0)
+
+
+def joint_targets(q_ref: np.ndarray, scale: np.ndarray, action: np.ndarray) -> np.ndarray:
+    """``q_target = q_ref + scale * a`` [rad], (nu,)."""
+    return q_ref + scale * action

@@ -1,0 +1,289 @@
+"""The `G1ConfinedTrack-*` task: residual tracking of whole-body reference plans."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+from cwbp_gym.envs import observations as obs_terms
+from cwbp_gym.envs import randomize, rewards, terminations
+from cwbp_gym.envs.actions import joint_targets, validate_action
+from cwbp_gym.envs.base import G1TrackBase
+
+__all__ = ["G1ConfinedTrackEnv"]
+
+
+class G1ConfinedTrackEnv(G1TrackBase):
+    """
+    ## Description
+    The Unitree G1 (27 DoF) tracks a whole-body reference plan through a confined-space
+    testbed (`Hole`, `ObstructedHole`, `TiltedStairs`) with a residual policy on top of the
+    plan's joint trajectory: the training environment of Gonzalez & Sentis §IV-E. Plans come
+    from a `cwbp_gym.dataset` file (default: the shipped ``cwbp-g1-v1``); the scene is the
+    testbed of `cwbp_gym.registry` built by `cwbp_gym.scenes` around the MuJoCo G1 of
+    `cwbp_gym.robot`. Physics runs at 200 Hz, the policy at 50 Hz (`SimConfig`).
+
+    ## Action Space
+    `Box(-1, 1, (27,), float32)`: a residual on the joint targets,
+    ``q_target = q_ref(t + dt) + scale * clip(a, -1, 1)`` (``scale`` [rad] per joint in
+    `ActionConfig`, default ``0.25 · effort / kp``), tracked by MuJoCo position actuators
+    with the G1's motor-derived PD gains under the URDF torque limits. Joints are
+    `cwbp_gym.robot.actuated_joints()` in order. A wrong shape or a NaN/inf entry raises
+    `ValueError` naming the offending indices; finite entries outside [-1, 1] are clipped.
+
+    ## Observation Space
+    `Dict(policy=Box, critic=Box)`, float32, every entry clipped to ±1000. The slices are in
+    ``env.observation_structure[group][term]`` (units and meaning in
+    ``env.observation_terms``). *policy* (454 entries by default): base position (3),
+    orientation (6D, 6) and velocity (6) errors, CoM error (3), joint position and velocity
+    errors (27 + 27), base-relative hand, knee and foot errors (18), noisy base velocities
+    (3 + 3), projected gravity (3), joint positions and velocities (27 + 27), the previous
+    residual (27), the torque history (3 × 27), obstacle distances of the 7 planning frames
+    (7), plan and phase progress (2), and at 4 look-ahead offsets (0, 0.2, 0.5, 1 s) the
+    planned contact flags, forces and surface normals (4 × 28) and hand, knee and foot
+    references (4 × 18). *critic* (482): the same terms without noise, then the measured
+    contact forces (12), contact locations (12) and contact flags (4) of feet and palms.
+
+    ## Rewards
+    Table II, each weighted term in ``info["reward_<name>"]``, the reward their sum:
+    ``joint_pos`` 1.0·exp(-mean Δq²/0.3²), ``com_pos`` 1.5·exp(-|Δc|²/0.05²), ``ee_pos``
+    2.0·exp(-mean |Δp_ee|²/0.05²) (base-relative), ``foot_force`` / ``hand_force``
+    1.0·exp(-mean |Δf|²/σ²) with σ = 60 / 20 N, ``friction_cone`` -0.5·Σ(max(0, |f_t| -
+    μ f_n)/(m g))², ``hip_contact`` / ``pelvis_contact`` -1.0 / -3.0 · EMA(contact) (τ =
+    0.5 s), ``action`` -0.05·|a|², ``action_rate`` -0.5·|a - a_prev|², ``alive`` 0.5.
+
+    ## Starting State
+    Reference state initialisation (DeepMimic): a plan step drawn uniformly in
+    [0, N - 1 s], the robot placed at the plan's state there (configuration and velocity).
+    With spawn randomisation the base (x, y) is drawn in the testbed's X_dom × Y_dom and
+    the closest plan of a random sequence becomes the reference (the robot keeps its
+    offset from it). ``reset(options={"plan": i, "step": k})`` fixes the plan (index into
+    ``env.plans`` or job id) and the start step.
+
+    ## Episode End
+    Terminated: root falling (base 0.25 m below its reference), excessive tilt (base z
+    axis 0.8 rad from the reference's), or simulation instability (any MuJoCo warning
+    counter after any physics substep: ``info["sim_unstable"]``; the episode ends, nothing
+    is reset silently). Truncated: guide exhaustion, the last step of the plan
+    (``env.spec.max_episode_steps`` is the longest plan's length).
+
+    ## Arguments
+    ``gymnasium.make(id, dataset=None, sequence=None, config=None, dr=True,
+    render_mode=None, width=640, height=480)``: ``dataset`` a path, registry name or
+    `Dataset` (None: ``cwbp-g1-v1``); ``sequence`` restricts the plans to one contact
+    sequence; ``config`` a `TrackConfig` or nested overrides
+    (``{"reward": {"ee_weight": 3.0}}``); ``dr=False`` turns off all of Table I
+    (observation noise, pseudo-inertia scaling, friction, base and hand pushes, spawn);
+    ``render_mode`` "rgb_array" or "human" (tracking camera "track").
+
+    ## Version History
+    * v0: initial release (paper §IV-E, Tables I and II).
+    """
+
+    def __init__(self, testbed: str, **kwargs: Any) -> None:
+        super().__init__(testbed, **kwargs)
+        cfg = self.config.observation
+        self.observation_terms = {
+            "policy": obs_terms.policy_terms(self.nu, cfg),
+            "critic": obs_terms.critic_terms(self.nu, cfg),
+        }
+        self.observation_structure = {
+            g: obs_terms.layout(t) for g, t in self.observation_terms.items()
+        }
+        dims = {g: sum(t.size for t in terms) for g, terms in self.observation_terms.items()}
+        self.observation_space = spaces.Dict(
+            {g: spaces.Box(-cfg.bound, cfg.bound, (n,), np.float32) for g, n in dims.items()}
+        )
+        self.action_space = spaces.Box(-1.0, 1.0, (self.nu,), np.float32)
+        self._n_policy = dims["policy"]
+        self._noise_idx = obs_terms.noise_slots(self.observation_structure["policy"], self.nu)
+        noise = self.config.randomisation.noise
+        self._noise = None if noise is None else randomize.noise_scales(noise, self.nu)
+        rc = self.config.reward
+        self._ema_alpha = min(1.0, self.dt / rc.contact_ema_tau)
+        self._plan = 0
+        self._ref = self.reference(0)
+        self._k = 0
+
+    # -- episode --------------------------------------------------------------------------
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        super().reset(seed=seed)
+        rng, options = self.np_random, options or {}
+        draws = self.randomise_model(rng)
+        plan, xy = self.choose_plan(rng)
+        if "plan" in options:
+            key = options["plan"]
+            plan = self.plans.index(self.dataset[key]) if isinstance(key, str) else int(key)
+            xy = self.plans[plan].initial_base_xy.copy()
+        self._plan, self._ref = plan, (ref := self.reference(plan))
+        last = max(0, ref.n_steps - round(self.config.reset.tail / self.dt))
+        k0 = int(rng.integers(last + 1)) if self.config.reset.random_phase else 0
+        self._k = int(options.get("step", k0))
+        if not 0 <= self._k < ref.n_steps:
+            raise ValueError(f"options['step'] must be in [0, {ref.n_steps}), got {self._k}")
+        qpos = ref.qpos[self._k].copy()
+        qpos[0:2] += xy - self.plans[plan].initial_base_xy
+        self.place(qpos, ref.qvel[self._k], ref.qpos[self._k, 7:])
+        self._action = np.zeros(self.nu)
+        self._torques = np.zeros((self.config.observation.torque_history, self.nu))
+        self._torques[:] = self.data.actuator_force / self.index.effort
+        self._hip = self._pelvis = 0.0
+        dr = self.config.randomisation
+        self._next_push = (
+            randomize.sample_uniform(rng, dr.base_push.interval) if dr.base_push else math.inf
+        )
+        self._pulse_start = np.array(
+            [
+                randomize.sample_uniform(rng, dr.hand_push.interval) if dr.hand_push else math.inf
+                for _ in range(2)
+            ]
+        )
+        self._pulse_end = np.zeros(2)
+        self._pulse_force = np.zeros((2, 3))
+        obs, _ = self._observe()
+        return obs, {**self._info(False), "spawn_xy": xy, **draws}
+
+    def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict]:
+        a = validate_action(action, self.nu)
+        ref, d = self._ref, self.data
+        d.ctrl[:] = joint_targets(ref.qpos[self._k + 1, 7:], self.action_scale, a)
+        self._disturb()
+        unstable = self.simulate()
+        self._k += 1
+        k = self._k
+        self._torques[1:] = self._torques[:-1]
+        self._torques[0] = d.actuator_force / self.index.effort
+        prev, self._action = self._action, a
+        obs, m = self._observe()
+        R = m["R"]
+        fall = terminations.root_fall(
+            float(d.qpos[2]), float(ref.qpos[k, 2]), self.config.termination.max_base_drop
+        )
+        tilt = terminations.excessive_tilt(R, ref.rot[k], self.config.termination.max_tilt)
+        terminated = bool(unstable or fall or tilt)
+        truncated = bool(not terminated and terminations.guide_exhausted(k, ref.n_steps))
+        flags = self.data.sensordata[self.index.flag_adr]
+        a_ = self._ema_alpha
+        self._hip = rewards.contact_ema(self._hip, bool(flags[0] > 0 or flags[1] > 0), a_)
+        self._pelvis = rewards.contact_ema(self._pelvis, bool(flags[2] > 0), a_)
+        terms = self._reward_terms(m, a, prev, alive=not terminated)
+        info = self._info(unstable)
+        info.update(root_fall=fall, excessive_tilt=tilt)
+        info.update({f"reward_{n}": v for n, v in terms.items()})
+        if self.render_mode == "human":
+            self.render()
+        return obs, float(sum(terms.values())), terminated, truncated, info
+
+    # -- terms ----------------------------------------------------------------------------
+    def _disturb(self) -> None:
+        """Base pushes (velocity change) and hand push pulses (palm forces) of Table I."""
+        dr, d, rng, t = self.config.randomisation, self.data, self.np_random, self.data.time
+        if t >= self._next_push:
+            d.qvel[0:2] += randomize.sample_push_velocity(rng, dr.base_push.velocity)
+            self._next_push = t + randomize.sample_uniform(rng, dr.base_push.interval)
+        if dr.hand_push is None:
+            return
+        for h in range(2):
+            if t >= self._pulse_start[h]:
+                self._pulse_force[h], length = randomize.sample_hand_push(rng, dr.hand_push)
+                self._pulse_end[h] = t + length
+                self._pulse_start[h] = self._pulse_end[h] + randomize.sample_uniform(
+                    rng, dr.hand_push.interval
+                )
+            body = self.index.hand_bodies[h]
+            if t < self._pulse_end[h]:  # a wrench at the palm: force and its moment at the CoM
+                f = self._pulse_force[h]
+                arm = d.site_xpos[self.index.hand_sites[h]] - d.xipos[body]
+                d.xfrc_applied[body, 0:3] = f
+                d.xfrc_applied[body, 3:6] = np.cross(arm, f)
+            elif self._pulse_end[h] > 0.0:
+                d.xfrc_applied[body] = 0.0
+                self._pulse_end[h] = 0.0
+
+    def _observe(self) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+        d, ix, ref, k = self.data, self.index, self._ref, self._k
+        cfg = self.config.observation
+        p, R = d.qpos[0:3], d.xmat[ix.root].reshape(3, 3)
+        meas = np.concatenate(
+            [d.qvel[0:3] @ R, d.qvel[3:6], obs_terms.projected_gravity(R), d.qpos[7:], d.qvel[6:]]
+        )
+        sites = d.site_xpos[ix.frame_sites]
+        ee = obs_terms.in_base(d.site_xpos[ix.ee_sites], p, R)
+        block = d.sensordata[ix.contact_adr : ix.contact_adr + 28].reshape(4, 7)
+        found = block[:, 0] > 0
+        force = -block[:, 1:4]  # the sensor reports the robot's force on the environment
+        com_err = (ref.com[k] - d.subtree_com[ix.root]) @ R
+        q_err = ref.qpos[k, 7:] - meas[9 : 9 + self.nu]
+        ee_err = ref.ee_rel[k] - ee
+        vec = np.concatenate(
+            [
+                (ref.qpos[k, 0:3] - p) @ R,
+                obs_terms.base_orientation_error(R, ref.rot[k]),
+                ref.vel_base[k] - meas[0:6],
+                com_err,
+                q_err,
+                ref.qvel[k, 6:] - meas[9 + self.nu :],
+                ee_err.ravel(),
+                meas,
+                self._action,
+                self._torques.ravel(),
+                obs_terms.obstacle_distance(
+                    sites, ix.obstacle_A, ix.obstacle_b, ix.obstacle_starts, cfg.obstacle_range
+                ),
+                ref.progress[k],
+                ref.lookahead[k],
+                obs_terms.in_base(ref.ee_window[k], p, R).ravel(),
+                force.ravel() / ix.weight,
+                (obs_terms.in_base(block[:, 4:7], p, R) * found[:, None]).ravel(),
+                found,
+            ]
+        )
+        np.clip(vec, -cfg.bound, cfg.bound, out=vec)
+        policy = vec[: self._n_policy].copy()
+        if self._noise is not None:
+            n = self.np_random.uniform(-1.0, 1.0, self._noise.shape) * self._noise
+            plus, minus, src = self._noise_idx
+            policy[plus] += n
+            policy[minus] -= n[src]
+            np.clip(policy, -cfg.bound, cfg.bound, out=policy)
+        obs = {"policy": policy.astype(np.float32), "critic": vec.astype(np.float32)}
+        return obs, {"R": R, "q_err": q_err, "com_err": com_err, "ee_err": ee_err, "force": force}
+
+    def _reward_terms(
+        self, m: dict[str, np.ndarray], a: np.ndarray, prev: np.ndarray, *, alive: bool
+    ) -> dict[str, float]:
+        ref, k, rc = self._ref, self._k, self.config.reward
+        df = m["force"] - ref.force[k]
+        has_forces = self.plans[self._plan].contact_forces is not None
+        return rewards.reward_terms(
+            rc,
+            joint_sq=float(m["q_err"] @ m["q_err"]) / self.nu,
+            com_sq=float(m["com_err"] @ m["com_err"]),
+            ee_sq=float(np.mean(m["ee_err"] ** 2)) * 3,
+            foot_force_sq=float(np.sum(df[:2] ** 2)) / 2 if has_forces else None,
+            hand_force_sq=float(np.sum(df[2:] ** 2)) / 2 if has_forces else None,
+            cone=rewards.friction_cone_violation(
+                m["force"], ref.normal[k], ref.active[k], rc.friction_cone_mu, self.index.weight
+            ),
+            hip_ema=self._hip,
+            pelvis_ema=self._pelvis,
+            action=a,
+            previous_action=prev,
+            alive=alive,
+        )
+
+    def _info(self, unstable: bool) -> dict[str, Any]:
+        return {
+            "plan": self.plans[self._plan].job_id,
+            "plan_index": self._plan,
+            "phase": int(self._ref.phase[self._k]),
+            "step": self._k,
+            "time": self._k * self.dt,
+            "sim_unstable": unstable,
+            "sim_warnings": ",".join(self.warnings()),
+        }

@@ -1,0 +1,182 @@
+"""Observation terms (paper §IV-E) as small pure functions, and the documented layout.
+
+Frames: "base frame" is the pelvis frame; ``R`` (3, 3) maps base to world. Errors are
+reference minus measurement. The policy group reads noisy proprioception (Table I noise is
+added to base velocities, projected gravity and joint states, and so to the errors built
+from them); the critic group holds the same terms without noise plus privileged contact
+forces and locations.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cwbp_gym.envs.config import ObservationConfig
+
+__all__ = [
+    "ObsTerm",
+    "base_orientation_error",
+    "critic_terms",
+    "in_base",
+    "layout",
+    "noise_slots",
+    "obstacle_distance",
+    "policy_terms",
+    "projected_gravity",
+]
+
+
+def in_base(points: np.ndarray, p: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """World points (n, 3) [m] relative to the base position ``p`` (3,), in the base frame."""
+    return (points - p) @ R
+
+
+def base_orientation_error(R: np.ndarray, R_ref: np.ndarray) -> np.ndarray:
+    """(6,) first two columns of ``R^T R_ref`` (continuous 6D rotation error; identity:
+    (1, 0, 0, 0, 1, 0))."""
+    return (R.T @ R_ref)[:, :2].ravel(order="F")
+
+
+def projected_gravity(R: np.ndarray) -> np.ndarray:
+    """(3,) unit gravity direction in the base frame, ``R^T (0, 0, -1)``."""
+    return -R[2]
+
+
+def obstacle_distance(
+    points: np.ndarray, A: np.ndarray, b: np.ndarray, starts: np.ndarray, max_range: float
+) -> np.ndarray:
+    """(n,) signed distance [m] of each point (n, 3) to the nearest obstacle ``A x <= b``
+    (faces of obstacle i from ``starts[i]``), clipped to ±``max_range``.
+
+    Inside: the largest face value (exact). Outside: the norm of the positive face values,
+    exact for boxes and in the face regions of any polytope.
+    """
+    if A.shape[0] == 0:
+        return np.full(points.shape[0], max_range)
+    s = points @ A.T - b  # (n, K)
+    inside = np.maximum.reduceat(s, starts, axis=1)  # (n, n_obstacles)
+    outside = np.sqrt(np.add.reduceat(np.square(np.maximum(s, 0.0)), starts, axis=1))
+    d = np.where(inside > 0.0, outside, inside).min(axis=1)
+    return np.clip(d, -max_range, max_range)
+
+
+@dataclass(frozen=True)
+class ObsTerm:
+    """One slice of an observation vector."""
+
+    name: str
+    size: int
+    unit: str
+    doc: str
+
+
+def policy_terms(nu: int, cfg: ObservationConfig) -> tuple[ObsTerm, ...]:
+    """The policy group's terms in vector order (sizes for ``nu`` joints)."""
+    L, H = len(cfg.lookahead_steps), cfg.torque_history
+    return (
+        ObsTerm("base_pos_error", 3, "m", "reference minus base position, base frame"),
+        ObsTerm("base_ori_error", 6, "-", "first two columns of R^T R_ref"),
+        ObsTerm(
+            "base_vel_error",
+            6,
+            "m/s, rad/s",
+            "reference minus (noisy) base linear, angular velocity, base frame",
+        ),
+        ObsTerm("com_error", 3, "m", "reference minus centre of mass, base frame"),
+        ObsTerm("joint_pos_error", nu, "rad", "reference minus (noisy) joint positions"),
+        ObsTerm("joint_vel_error", nu, "rad/s", "reference minus (noisy) joint velocities"),
+        ObsTerm(
+            "ee_pos_error",
+            18,
+            "m",
+            "base-relative reference minus base-relative position "
+            "of left/right palm, knee, foot (x, y, z each), base frame",
+        ),
+        ObsTerm("base_lin_vel", 3, "m/s", "noisy base linear velocity, base frame"),
+        ObsTerm("base_ang_vel", 3, "rad/s", "noisy base angular velocity, base frame"),
+        ObsTerm("projected_gravity", 3, "-", "noisy gravity direction, base frame"),
+        ObsTerm("joint_pos", nu, "rad", "noisy joint positions"),
+        ObsTerm("joint_vel", nu, "rad/s", "noisy joint velocities"),
+        ObsTerm("last_action", nu, "-", "previous residual action (clipped)"),
+        ObsTerm(
+            "torque_history",
+            H * nu,
+            "-",
+            f"applied joint torques / effort limit, last {H} policy steps, newest first",
+        ),
+        ObsTerm(
+            "obstacle_distance",
+            7,
+            "m",
+            "signed distance of torso, palms, knees, feet to "
+            f"the nearest testbed obstacle, clipped to ±{cfg.obstacle_range}",
+        ),
+        ObsTerm("phase_progress", 2, "-", "elapsed fraction of the plan, of the contact phase"),
+        ObsTerm(
+            "lookahead_contacts",
+            L * 28,
+            "-, m g, -",
+            f"per look-ahead offset {cfg.lookahead_steps} steps: planned contact flags (4: "
+            "left/right foot, left/right palm), contact forces / (m g) (12, world), "
+            "surface normals (12, world)",
+        ),
+        ObsTerm(
+            "lookahead_ee",
+            L * 18,
+            "m",
+            "per look-ahead offset: reference palm, knee, foot "
+            "positions relative to the current base, base frame",
+        ),
+    )
+
+
+def critic_terms(nu: int, cfg: ObservationConfig) -> tuple[ObsTerm, ...]:
+    """The critic group: the policy terms without noise, then privileged contact terms."""
+    return (
+        *policy_terms(nu, cfg),
+        ObsTerm(
+            "contact_force",
+            12,
+            "m g",
+            "measured contact force on each of left/right foot, left/right palm / (m g), world",
+        ),
+        ObsTerm(
+            "contact_pos",
+            12,
+            "m",
+            "force-weighted contact location of each end "
+            "effector relative to the base, base frame (0 without contact)",
+        ),
+        ObsTerm("contact_state", 4, "-", "1 where the end effector touches the testbed"),
+    )
+
+
+def layout(terms: tuple[ObsTerm, ...]) -> dict[str, slice]:
+    """Term name -> slice of the vector."""
+    out, start = {}, 0
+    for t in terms:
+        out[t.name] = slice(start, start + t.size)
+        start += t.size
+    return out
+
+
+def noise_slots(structure: dict[str, slice], nu: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where the noise of the measured vector ``[v_b (3), w_b (3), g (3), q (nu), qd (nu)]``
+    goes: ``(plus_idx, minus_idx, minus_src)``: it is added to the proprioceptive slots and
+    subtracted from the error slots built from it."""
+    plus = np.concatenate(
+        [
+            np.arange(structure[n].start, structure[n].stop)
+            for n in ("base_lin_vel", "base_ang_vel", "projected_gravity", "joint_pos", "joint_vel")
+        ]
+    )
+    minus = np.concatenate(
+        [
+            np.arange(structure[n].start, structure[n].stop)
+            for n in ("base_vel_error", "joint_pos_error", "joint_vel_error")
+        ]
+    )
+    src = np.concatenate([np.arange(6), 9 + np.arange(2 * nu)])
+    return plus, minus, src
