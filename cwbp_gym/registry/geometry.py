@@ -91,11 +91,12 @@ def has_interior(vertices: np.ndarray) -> bool:
     return bool(sv[-1] > 1e-6)
 
 
-def is_bounded(a: np.ndarray, b: np.ndarray, big: float = 1e3) -> bool:
-    """Whether ``{A x <= b}`` is bounded (no vertex reaches a ``big`` [m] bounding box)."""
+def boxed_vertices(a: np.ndarray, b: np.ndarray, big: float = 1e3) -> tuple[np.ndarray, bool]:
+    """Vertices (m, 3) of ``{A x <= b}`` clipped to a ``big`` [m] box, and whether the set is
+    bounded (no vertex on that box)."""
     box_a = np.vstack([np.eye(3), -np.eye(3)])
     v = polytope_vertices(np.vstack([a, box_a]), np.concatenate([b, np.full(6, big)]))
-    return len(v) > 0 and bool(np.abs(v).max() < big * (1 - 1e-9))
+    return v, bool(len(v) == 0 or np.abs(v).max() < big * (1 - 1e-9))
 
 
 def polygon_is_convex(p: np.ndarray) -> bool:

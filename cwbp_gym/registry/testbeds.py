@@ -263,10 +263,10 @@ def _regions(
         else:
             a = P.array(spec, "A", c, (None, 3))
             b = P.array(spec, "b", c, (len(a),))
-        verts = G.polytope_vertices(a, b)
+        verts, bounded = G.boxed_vertices(a, b)
         if not G.has_interior(verts):
             raise c.error("region is empty (or flat): its halfspaces leave no volume")
-        if not G.is_bounded(a, b):
+        if not bounded:
             raise c.error("region is unbounded")
         if np.any(verts < domain[0] - G.TOL) or np.any(verts > domain[1] + G.TOL):
             raise c.error("region extends outside the testbed domain")

@@ -9,6 +9,7 @@ thin line joining each frame's successive targets; later phases are drawn more o
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import mujoco
@@ -92,6 +93,18 @@ def _caption(img: np.ndarray, lines: list[str]) -> np.ndarray:
     return np.asarray(im)
 
 
+def _check_gl_backend() -> None:
+    """Refuse early where MuJoCo's GLFW fallback would abort the process (no display)."""
+    backend = getattr(getattr(mujoco, "GLContext", None), "__module__", "")
+    if backend.endswith("glfw") and not os.environ.get("DISPLAY"):
+        raise CwbpError(
+            "cannot render offscreen (MuJoCo chose its GLFW backend and there is no display: "
+            "mujoco was imported before MUJOCO_GL was set, or MUJOCO_GL=glfw); import cwbp_gym "
+            "before mujoco, or set MUJOCO_GL=egl (GPU or Mesa EGL) or MUJOCO_GL=osmesa "
+            "(apt install libosmesa6) in the environment"
+        )
+
+
 def render_testbed(
     testbed: Testbed | str,
     out: str | Path,
@@ -120,6 +133,7 @@ def render_testbed(
     data = mujoco.MjData(model)
     data.qpos[:] = nominal_qpos(model, tb)
     mujoco.mj_forward(model, data)
+    _check_gl_backend()
     try:
         renderer = mujoco.Renderer(model, height=height, width=width)
     except Exception as exc:  # mujoco raises several types when no GL context exists
