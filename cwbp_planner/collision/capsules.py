@@ -10,7 +10,8 @@ Minkowski difference ``C = S_a ⊕ (-S_b) = P ⊕ B(ρ)``: the parallelogram
 ``C`` is the union of nine convex pieces (balls at the four corners of ``P``, cylinders
 along its four edges, and the slab ``P × [-ρ, ρ]`` along ``n = b_a × b_b``); since
 ``d ∈ αC`` iff ``d ∈ α·piece`` for some piece, ``α*`` is the minimum over the pieces of
-their own smallest scaling, each a closed form:
+their own smallest scaling (five of the nine can be ruled out in advance, see
+`_parallelogram_gauge`), each a closed form:
 
 * ball at ``q``: smallest root of ``‖d - α q‖ = α ρ``, ``α = ‖d‖² / (d·q + √Δ)``;
 * edge cylinder: the same in the plane normal to the edge, kept if the foot point lies on
@@ -38,14 +39,107 @@ __all__ = ["capsule_proximity"]
 
 _PARALLEL_S2 = 1e-12  # sin² of the angle below which the axes count as parallel
 _CHECK_TOL = 1e-12  # relative slack of the foot-point checks (a miss falls to a corner)
+_UNIT_TOL = 1e-6  # accepted |‖axis‖ - 1| with check_axes
 
 
 def _ball_alpha(dd: np.ndarray, dq: np.ndarray, qq: np.ndarray, rho2: np.ndarray) -> np.ndarray:
     """Smallest ``α ≥ 0`` with ``‖d - α q‖ ≤ α ρ``, from ``d·d, d·q, q·q, ρ²``; inf if none."""
-    disc = dq * dq + (rho2 - qq) * dd
-    den = dq + np.sqrt(np.maximum(disc, 0.0))
-    ok = (disc >= 0.0) & (den > 0.0)
-    return np.where(ok, dd / np.where(ok, den, 1.0), np.inf)
+    den = dq + np.sqrt(dq * dq + (rho2 - qq) * dd)  # nan where the discriminant is < 0
+    return np.where(den > 0.0, dd / den, np.inf)
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Column-wise dot product of (3, N) arrays."""
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _columns(v: np.ndarray, n: int, check: bool) -> np.ndarray:
+    """(N, 3) or (3,) directions as a contiguous, normalised (3, N) array."""
+    v = np.broadcast_to(np.asarray(v, dtype=float), (n, 3))
+    norm = np.sqrt(np.einsum("ij,ij->i", v, v))
+    if check and not np.all(np.abs(norm - 1.0) <= _UNIT_TOL):
+        raise CollisionError("capsule_proximity: axes must be unit vectors (R[:, 2])")
+    return np.ascontiguousarray(v.T) / norm
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Column-wise cross product of (3, N) arrays."""
+    return np.stack(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
+def _per_pair(v: np.ndarray | float, n: int) -> np.ndarray:
+    return np.broadcast_to(np.asarray(v, dtype=float), (n,))
+
+
+def _segment_gauge(dd: np.ndarray, dz: np.ndarray, h: np.ndarray, rho2: np.ndarray) -> np.ndarray:
+    """Gauge (N,) of ``{t e : |t| ≤ h} ⊕ B(ρ)`` at ``d``, from ``d·d`` and ``dz = d·e``.
+
+    Cylinder side when the foot lies within the segment (``|dz| ρ ≤ h ‖d_⊥‖``), else the
+    end cap: ``α = ‖d‖² / (h |dz| + √(ρ² ‖d‖² - h² ‖d_⊥‖²))``.
+    """
+    perp2 = np.maximum(dd - dz * dz, 0.0)
+    side = dz * dz * rho2 <= h * h * perp2
+    cap = dd / (h * np.abs(dz) + np.sqrt(np.maximum(rho2 * dd - h * h * perp2, 0.0)))
+    return np.where(side, np.sqrt(perp2 / rho2), cap)
+
+
+def _sign(x: np.ndarray) -> np.ndarray:
+    return np.copysign(1.0, x)
+
+
+def _parallelogram_gauge(
+    d: np.ndarray, ba: np.ndarray, bb: np.ndarray, dd: np.ndarray, ha, hb, rho2
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """α* (N,) and the foot ``(u, v)`` on ``P`` at unit scale, from the pieces of ``C``.
+
+    Of the four corner balls, two share each ``|q|`` and the one with the larger ``d·q``
+    always scales less, so two remain; an edge cylinder can only be hit from outside its
+    edge, which fixes its side (``u = h_a sign(k_a)``, ``v = h_b sign(k_b)``): five pieces.
+    """
+    da, db, c = _dot(d, ba), _dot(d, bb), _dot(ba, bb)
+    s2 = np.maximum(1.0 - c * c, 0.0)
+    slack = _CHECK_TOL * np.sqrt(dd)
+    ka, kb = da - c * db, c * da - db  # ‖d‖ sinθ × in-plane components normal to b_b, b_a
+    ua, vb, hh = ha * da, hb * db, 2.0 * ha * hb * c
+    q2 = ha * ha + hb * hb
+    sig_m, sig_p, sig_a, sig_b = _sign(ua - vb), _sign(ua + vb), _sign(ka), _sign(kb)
+    # Rows: corner (u, v) = σ(h_a, h_b), corner σ'(h_a, -h_b), edge u = σ_a h_a, edge v = σ_b h_b.
+    perp_b, perp_a = np.maximum(dd - db * db, 0.0), np.maximum(dd - da * da, 0.0)
+    cand = _ball_alpha(
+        np.stack([dd, dd, perp_b, perp_a]),
+        np.stack([np.abs(ua - vb), np.abs(ua + vb), ha * np.abs(ka), hb * np.abs(kb)]),
+        np.stack([q2 - hh, q2 + hh, ha * ha * s2, hb * hb * s2]),
+        rho2,
+    )
+    # An edge counts only if its foot point (the free coordinate w c - x/α) is on the edge.
+    wa, wb = sig_a * ha, sig_b * hb
+    ok_a = np.abs(cand[2] * wa * c - db) <= cand[2] * hb + slack
+    ok_b = np.abs(cand[3] * wb * c + da) <= cand[3] * ha + slack
+    cand[2] = np.where(ok_a, cand[2], np.inf)
+    cand[3] = np.where(ok_b, cand[3], np.inf)
+    # The slab over P's interior (axes not parallel): α = |d · b_a × b_b| / (ρ sin θ).
+    usable = (s2 > _PARALLEL_S2) & (ha > 0) & (hb > 0)
+    tri = (
+        d[0] * (ba[1] * bb[2] - ba[2] * bb[1])
+        + d[1] * (ba[2] * bb[0] - ba[0] * bb[2])
+        + d[2] * (ba[0] * bb[1] - ba[1] * bb[0])
+    )
+    slab = np.abs(tri) / np.sqrt(s2 * rho2)
+    slab_ok = usable & (np.abs(ka) <= slab * ha * s2 + slack)
+    slab_ok &= np.abs(kb) <= slab * hb * s2 + slack
+    alpha = np.minimum(cand.min(axis=0), np.where(slab_ok, slab, np.inf))
+    inv = np.where(dd > 0.0, 1.0 / alpha, 0.0)
+    # Foot (u, v) of the winning piece: the slab's unless a row above attains the minimum.
+    s2_safe = np.where(usable, s2, 1.0)
+    u, v = ka * inv / s2_safe, kb * inv / s2_safe
+    rows_u = (sig_m * ha, sig_p * ha, wa, wb * c + da * inv)
+    rows_v = (sig_m * hb, -sig_p * hb, wa * c - db * inv, wb)
+    for row in (3, 2, 1, 0):
+        won = cand[row] == alpha
+        u, v = np.where(won, rows_u[row], u), np.where(won, rows_v[row], v)
+    return alpha, np.clip(u, -ha, ha), np.clip(v, -hb, hb)
 
 
 def capsule_proximity(
@@ -59,16 +153,18 @@ def capsule_proximity(
     length_b: np.ndarray | float,
     *,
     gradient: bool = True,
+    check_axes: bool = False,
 ) -> Proximity:
     """α* for ``N`` capsule pairs (length 0 = sphere), with gradients unless ``gradient=False``.
 
     Args:
         pos_a, pos_b: (N, 3) capsule centres [m].
-        axis_a, axis_b: (N, 3) world axis directions (normalised here; ``R[:, 2]`` of the
-            pose). Ignored for spheres.
+        axis_a, axis_b: (N, 3) or (3,) world axis directions (normalised here; ``R[:, 2]``
+            of the pose). Ignored for spheres.
         radius_a, radius_b: (N,) or scalar radii [m], > 0.
         length_a, length_b: (N,) or scalar cylinder lengths ``L`` [m], >= 0.
-        gradient: also return the contact point and ``∂α/∂p_b``.
+        gradient: also return the contact point and the gradients.
+        check_axes: raise `CollisionError` unless the (non-sphere) axes are unit to 1e-6.
 
     Returns:
         `Proximity` with ``alpha`` (N,). ``alpha > 1``: separated; ``<= 1``: in contact.
@@ -76,62 +172,30 @@ def capsule_proximity(
     pa = np.asarray(pos_a, dtype=float).reshape(-1, 3)
     pb = np.asarray(pos_b, dtype=float).reshape(-1, 3)
     n = pa.shape[0]
-    ba = np.broadcast_to(np.asarray(axis_a, dtype=float), (n, 3))
-    bb = np.broadcast_to(np.asarray(axis_b, dtype=float), (n, 3))
-    ba = ba / np.sqrt(np.einsum("ij,ij->i", ba, ba))[:, None]
-    bb = bb / np.sqrt(np.einsum("ij,ij->i", bb, bb))[:, None]
-    ra = np.broadcast_to(np.asarray(radius_a, dtype=float), (n,))
-    rb = np.broadcast_to(np.asarray(radius_b, dtype=float), (n,))
-    ha = 0.5 * np.broadcast_to(np.asarray(length_a, dtype=float), (n,))
-    hb = 0.5 * np.broadcast_to(np.asarray(length_b, dtype=float), (n,))
-    if pb.shape != (n, 3) or not (np.all(ra > 0) and np.all(rb > 0)):
-        raise CollisionError("capsule_proximity: need pos (N, 3) pairs and radii > 0")
-    if not (np.all(ha >= 0) and np.all(hb >= 0)):
-        raise CollisionError("capsule_proximity: lengths must be >= 0")
+    if pb.shape != (n, 3):
+        raise CollisionError(f"capsule_proximity: pos_a {pa.shape} and pos_b {pb.shape} differ")
+    r_a, r_b = np.asarray(radius_a, dtype=float), np.asarray(radius_b, dtype=float)
+    l_a, l_b = np.asarray(length_a, dtype=float), np.asarray(length_b, dtype=float)
+    if not (np.all(r_a > 0) and np.all(r_b > 0) and np.all(l_a >= 0) and np.all(l_b >= 0)):
+        raise CollisionError("capsule_proximity: radii must be > 0 and lengths >= 0")
+    sphere_a, sphere_b = not np.any(l_a > 0), not np.any(l_b > 0)
+    ra, rb = _per_pair(r_a, n), _per_pair(r_b, n)
+    ha, hb = _per_pair(0.5 * l_a, n), _per_pair(0.5 * l_b, n)
 
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        d = pb - pa
-        dd = np.einsum("ij,ij->i", d, d)
-        da = np.einsum("ij,ij->i", d, ba)
-        db = np.einsum("ij,ij->i", d, bb)
-        c = np.einsum("ij,ij->i", ba, bb)
-        s2 = np.maximum(1.0 - c * c, 0.0)
-        rho = ra + rb
-        rho2 = rho * rho
-        slack = _CHECK_TOL * np.sqrt(dd)
-
-        # Corners q = u b_a - v b_b with (u, v) in {±h_a} x {±h_b}.
-        us = np.stack([ha, ha, -ha, -ha], axis=1)
-        vs = np.stack([hb, -hb, hb, -hb], axis=1)
-        dq = us * da[:, None] - vs * db[:, None]
-        qq = us * us + vs * vs - 2.0 * us * vs * c[:, None]
-        cand = [_ball_alpha(dd[:, None], dq, qq, rho2[:, None])]
-
-        # Edges u = ±h_a (direction b_b), then v = ±h_b (direction b_a).
-        dd_perp_b = np.maximum(dd - db * db, 0.0)
-        dd_perp_a = np.maximum(dd - da * da, 0.0)
-        for sign in (1.0, -1.0):
-            u = sign * ha
-            al = _ball_alpha(dd_perp_b, u * (da - c * db), u * u * s2, rho2)
-            ok = np.abs(al * u * c - db) <= al * hb + slack
-            cand.append(np.where(ok, al, np.inf)[:, None])
-        for sign in (1.0, -1.0):
-            v = sign * hb
-            al = _ball_alpha(dd_perp_a, -v * (db - c * da), v * v * s2, rho2)
-            ok = np.abs(da + al * v * c) <= al * ha + slack
-            cand.append(np.where(ok, al, np.inf)[:, None])
-
-        # Slab over the parallelogram's interior.
-        tri = np.einsum("ij,ij->i", d, np.cross(ba, bb))
-        usable = (s2 > _PARALLEL_S2) & (ha > 0) & (hb > 0)
-        al = np.abs(tri) / (np.sqrt(s2) * rho)
-        ok = usable & (np.abs(da - c * db) <= al * ha * s2 + slack)
-        ok &= np.abs(c * da - db) <= al * hb * s2 + slack
-        cand.append(np.where(ok, al, np.inf)[:, None])
-
-        cand_all = np.concatenate(cand, axis=1)  # (N, 9)
-        k = np.argmin(cand_all, axis=1)
-        alpha = cand_all[np.arange(n), k]
+        d = np.ascontiguousarray((pb - pa).T)  # (3, N): every quantity is a row of length N
+        dd = _dot(d, d)
+        rho2 = (ra + rb) ** 2
+        ba = None if sphere_a else _columns(axis_a, n, check_axes)
+        bb = None if sphere_b else _columns(axis_b, n, check_axes)
+        if sphere_a:  # C = {-v b_b} ⊕ B(ρ) (also sphere-sphere: h_b = 0)
+            db = _dot(d, bb) if bb is not None else np.zeros(n)
+            alpha = _segment_gauge(dd, db, hb, rho2)
+        elif sphere_b:  # C = {u b_a} ⊕ B(ρ)
+            da = _dot(d, ba)
+            alpha = _segment_gauge(dd, da, ha, rho2)
+        else:
+            alpha, u, v = _parallelogram_gauge(d, ba, bb, dd, ha, hb, rho2)
         coincident = dd == 0.0
         alpha = np.where(coincident, 0.0, alpha)
         if not np.all(np.isfinite(alpha)):
@@ -140,29 +204,32 @@ def capsule_proximity(
         if not gradient:
             return Proximity(alpha, None, None, pa, pb)
 
-        # Foot point (u, v) on P of the winning piece, then normal, contact point, force.
-        inv_a = np.where(coincident, 0.0, 1.0 / alpha)
-        corner = np.minimum(k, 3)
-        u_c = us[np.arange(n), corner]
-        v_c = vs[np.arange(n), corner]
-        u_a = np.where(k == 4, ha, -ha)
-        v_b = np.where(k == 6, hb, -hb)
-        u = np.select(
-            [k < 4, k < 6, k < 8],
-            [u_c, u_a, da * inv_a + v_b * c],
-            (da - c * db) * inv_a / np.where(usable, s2, 1.0),
-        )
-        v = np.select(
-            [k < 4, k < 6, k < 8],
-            [v_c, u_a * c - db * inv_a, v_b],
-            (c * da - db) * inv_a / np.where(usable, s2, 1.0),
-        )
-        u = np.clip(u, -ha, ha)
-        v = np.clip(v, -hb, hb)
-        w = d * inv_a[:, None] - u[:, None] * ba + v[:, None] * bb
-        nu = w / np.sqrt(np.einsum("ij,ij->i", w, w))[:, None]
-        depth = np.einsum("ij,ij->i", nu, d) * inv_a  # σ_a(ν) + σ_b(-ν) [m]
-        force = np.where(coincident[:, None], 0.0, nu / depth[:, None])
-        point = pa + alpha[:, None] * (u[:, None] * ba + ra[:, None] * nu)
-        point = np.where(coincident[:, None], pa, point)
-    return Proximity(alpha, point, force, pa, pb)
+        # Normal ν = (d/α - q)/ρ at the foot q = u b_a - v b_b, contact point and force.
+        inv = np.where(coincident, 0.0, 1.0 / alpha)
+        foot = d * inv
+        if sphere_a:
+            if bb is not None:
+                foot -= np.clip(db * inv, -hb, hb) * bb  # q = t b_b (v = -t)
+        elif sphere_b:
+            u = np.clip(da * inv, -ha, ha)
+            foot -= u * ba
+        else:
+            foot += v * bb - u * ba
+        nu = foot / np.sqrt(_dot(foot, foot))
+        depth = _dot(nu, d) * inv  # σ_a(ν) + σ_b(-ν) [m]
+        force = nu / depth
+        any_coincident = bool(coincident.any())
+        if any_coincident:
+            force = np.where(coincident, 0.0, force)
+        # ∂α/∂ω = ∓(x* - p) × f; only the axis part of the lever arm survives (ν ∥ f).
+        zero = np.zeros((3, n))
+        rot_a = zero if sphere_a else -alpha * u * _cross(ba, force)
+        if not sphere_b:
+            v = -np.clip(db * inv, -hb, hb) if sphere_a else v
+        rot_b = zero if sphere_b else alpha * v * _cross(bb, force)
+        arm = ra * nu if sphere_a else u * ba + ra * nu  # (x* - p_a) / α
+        point = pa.T + alpha * arm
+        if any_coincident:
+            point = np.where(coincident, pa.T, point)
+    # (N, 3) views of the (3, N) rows: no copies.
+    return Proximity(alpha, point.T, force.T, pa, pb, rot_a.T, rot_b.T)

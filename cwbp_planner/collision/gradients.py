@@ -49,6 +49,8 @@ class Proximity:
     force: np.ndarray | None
     pos_a: np.ndarray
     pos_b: np.ndarray
+    rot_a: np.ndarray | None = None  # ∂α/∂ω_a when the solver computed it directly
+    rot_b: np.ndarray | None = None
 
     def _wrench(self) -> tuple[np.ndarray, np.ndarray]:
         if self.point is None or self.force is None:
@@ -69,25 +71,31 @@ class Proximity:
     def grad_rot_a(self) -> np.ndarray:
         """``∂α/∂ω_a`` (..., 3) [1/rad], left (world-frame) rotation vector."""
         x, f = self._wrench()
-        return -np.cross(x - self.pos_a, f)
+        return self.rot_a.copy() if self.rot_a is not None else -np.cross(x - self.pos_a, f)
 
     @property
     def grad_rot_b(self) -> np.ndarray:
         """``∂α/∂ω_b`` (..., 3) [1/rad], left (world-frame) rotation vector."""
         x, f = self._wrench()
-        return np.cross(x - self.pos_b, f)
+        return self.rot_b.copy() if self.rot_b is not None else np.cross(x - self.pos_b, f)
 
     @property
     def gradient(self) -> np.ndarray:
         """All derivatives (..., 12) ordered ``[p_a, ω_a, p_b, ω_b]``."""
-        return np.concatenate(
-            [self.grad_pos_a, self.grad_rot_a, self.grad_pos_b, self.grad_rot_b], axis=-1
-        )
+        f = self._wrench()[1]
+        out = np.empty((*f.shape[:-1], 12))
+        np.negative(f, out=out[..., 0:3])
+        out[..., 3:6] = self.grad_rot_a
+        out[..., 6:9] = f
+        out[..., 9:12] = self.grad_rot_b
+        return out
 
     def swapped(self) -> Proximity:
         """The same solution seen with the pair order reversed (``f → -f``)."""
         force = None if self.force is None else -self.force
-        return Proximity(self.alpha, self.point, force, self.pos_b, self.pos_a)
+        return Proximity(
+            self.alpha, self.point, force, self.pos_b, self.pos_a, self.rot_b, self.rot_a
+        )
 
     def __getitem__(self, index: int | slice | np.ndarray) -> Proximity:
         """Select pairs of a batch."""
@@ -101,4 +109,6 @@ class Proximity:
             pick(self.force),
             self.pos_a[index],
             self.pos_b[index],
+            pick(self.rot_a),
+            pick(self.rot_b),
         )

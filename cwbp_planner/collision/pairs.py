@@ -1,9 +1,10 @@
 """A fixed set of bodies and collision pairs, evaluated in as few batched calls as possible.
 
-All sphere/capsule pairs go through one call of the closed-form kernel (per-pair radii and
-lengths); the remaining pairs are grouped by their shape objects and each group is one
-batched SOCP. This is what the Stage-2 CasADi callback evaluates at every IPOPT iterate.
-Body poses are ``positions`` (B, 3) [m] and ``rotations`` (B, 3, 3) body-to-world.
+Sphere/capsule pairs go through the closed-form kernel with per-pair radii and lengths, in
+at most two calls (pairs with a sphere, oriented so the sphere is body b, and
+capsule-capsule pairs); the remaining pairs are grouped by their shape objects and each
+group is one batched SOCP. This is what the Stage-2 CasADi callback evaluates at every
+IPOPT iterate. Body poses are ``positions`` (B, 3) [m] and ``rotations`` (B, 3, 3) body-to-world.
 """
 
 from __future__ import annotations
@@ -37,12 +38,20 @@ class PairSet:
                 f"pairs must be a non-empty list of (i, j), i != j, 0 <= i, j < {nb}; got {pairs!r}"
             )
         self.pairs = idx
+        # Closed-form pairs in two kernel calls: with a sphere (oriented so that it is body
+        # b: the kernel's segment fast path) and capsule-capsule (the parallelogram path).
+        self._kernel_groups: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         caps = [k for k, (i, j) in enumerate(idx) if self._capsule(i) and self._capsule(j)]
-        self._caps = np.asarray(caps, dtype=int)
-        params = np.array(
-            [capsule_params(self.shapes[i]) + capsule_params(self.shapes[j]) for i, j in idx[caps]]
-        ).reshape(-1, 4)
-        self._cap_params = params.T  # r_a, l_a, r_b, l_b, each (n_caps,)
+        length = {k: capsule_params(self.shapes[k])[1] for k in set(idx[caps].ravel().tolist())}
+        with_sphere = [k for k in caps if min(length[idx[k, 0]], length[idx[k, 1]]) == 0.0]
+        both = [k for k in caps if k not in set(with_sphere)]
+        for group in (with_sphere, both):
+            if not group:
+                continue
+            k = np.asarray(group, dtype=int)
+            swap = np.array([length[idx[g, 1]] > 0.0 for g in group])  # sphere first: swap
+            order = np.where(swap[:, None], idx[k][:, ::-1], idx[k])
+            self._kernel_groups.append((k, order, swap))
         groups: dict[tuple[int, int], list[int]] = {}
         cap_set = set(caps)
         for k, (i, j) in enumerate(idx):
@@ -50,6 +59,10 @@ class PairSet:
                 key = (id(self.shapes[i]), id(self.shapes[j]))
                 groups.setdefault(key, []).append(k)
         self._groups = [np.asarray(g, dtype=int) for g in groups.values()]
+        # (radius, length) of every sphere/capsule body, for the kernel calls.
+        self._params = np.array(
+            [capsule_params(s) if is_capsule_like(s) else (np.nan, np.nan) for s in self.shapes]
+        )
         # Bodies whose orientation matters (not spheres).
         self.oriented = np.array([not isinstance(s, Sphere) for s in self.shapes])
 
@@ -76,13 +89,15 @@ class PairSet:
         alpha = np.zeros(self.n_pairs)
         point = np.zeros((self.n_pairs, 3))
         force = np.zeros((self.n_pairs, 3))
-        if self._caps.size:
-            k = self._caps
-            r_a, l_a, r_b, l_b = self._cap_params
+        for k, order, swap in self._kernel_groups:
+            oa, ob = order[:, 0], order[:, 1]
+            r_a, l_a = self._params[oa].T
+            r_b, l_b = self._params[ob].T
             res = capsule_proximity(
-                pos[ia[k]], rot[ia[k], :, 2], r_a, l_a, pos[ib[k]], rot[ib[k], :, 2], r_b, l_b
+                pos[oa], rot[oa, :, 2], r_a, l_a, pos[ob], rot[ob, :, 2], r_b, l_b
             )
-            alpha[k], point[k], force[k] = res.alpha, res.point, res.force
+            alpha[k], point[k] = res.alpha, res.point
+            force[k] = np.where(swap[:, None], -res.force, res.force)
         for k in self._groups:
             sa, sb = self.shapes[ia[k[0]]], self.shapes[ib[k[0]]]
             res = socp_proximity(sa, sb, pos[ia[k]], rot[ia[k]], pos[ib[k]], rot[ib[k]])

@@ -8,7 +8,8 @@ started from the IPM point, converge quadratically to rounding.
 
 With ``s(z) = h - G z``: an LP row is active if ``λ_j > s_j``; a 4-D cone block is active if
 ``λ_0 > s_0 - ‖s_1‖`` (its ``s`` then lies on the boundary and ``λ = t J s``, ``J =
-diag(1, -1, -1, -1)``, ``t ≥ 0``; blocks never sit at the apex because ``α > 0``). Unknowns
+diag(1, -1, -1, -1)``, ``t ≥ 0``; the proximity problems never put a block at the apex, as
+``α > 0``, and a general problem that does is left unpolished). Unknowns
 ``(z, t, λ_lp)``; equations
 
     Σ_k t_k G_kᵀ J s_k + G_lpᵀ λ_lp + c = 0,   ½ s_kᵀ J s_k = 0 (active k),  s_j = 0 (active j)
@@ -16,7 +17,7 @@ diag(1, -1, -1, -1)``, ``t ≥ 0``; blocks never sit at the apex because ``α > 
 and ``t_k = 0`` / ``λ_j = 0`` for inactive ones. Where the multipliers are not unique (a
 polytope vertex shared by more than three faces, parallel faces) the system is
 rank-deficient but consistent and minimum-norm (pseudo-inverse) steps are used. A polished
-solution is kept only if the residual falls below ``1e-12 (1 + max(t, λ))`` with
+solution is kept only if the residual falls below ``1e-12 (1 + max |λ|)`` with
 ``t, λ ≥ 0`` and the inactive rows feasible; else the IPM solution stands (e.g. a contact
 feature about to change).
 """
@@ -95,13 +96,11 @@ def _newton(c, G, h, n_lp, n_soc, sol, steps, tol, minimum_norm):
     feas_lp = np.all(act_lp | (s_lp >= -tol), axis=1)
     gap_q = s_q[..., 0] - np.linalg.norm(s_q[..., 1:], axis=-1)
     feas_q = np.all(act_q | (gap_q >= -tol), axis=1)
-    scale = 1.0 + np.maximum(
-        np.abs(t).max(axis=1, initial=0.0), np.abs(lam_lp).max(axis=1, initial=0.0)
-    )
-    good = (rnorm <= tol * scale) & feas_lp & feas_q
-    good &= np.all(t >= -tol, axis=1) & np.all(lam_lp >= -tol, axis=1)
     lam = np.concatenate([lam_lp, (t[..., None] * js).reshape(nb, -1)], axis=1)
     s = np.concatenate([s_lp, s_q.reshape(nb, -1)], axis=1)
+    apex = np.any(act_q & (s_q[..., 0] <= 1e-8), axis=1)  # λ = t J s does not hold there
+    good = (rnorm <= tol * (1.0 + np.abs(lam).max(axis=1))) & feas_lp & feas_q & ~apex
+    good &= np.all(t >= -tol, axis=1) & np.all(lam_lp >= -tol, axis=1)
     return z, s, lam, good
 
 

@@ -53,7 +53,8 @@ def _check_shape(shape: object, what: str) -> None:
         raise CollisionError(f"{what} must be one of {names}, got {type(shape).__name__}")
 
 
-def _check_poses(pos: np.ndarray, rot: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray]:
+def _check_poses(pos: np.ndarray, rot: np.ndarray, what: str, *, proper: bool) -> tuple:
+    """Shapes and finiteness; with ``proper``, also that the rotations are rotations."""
     pos = np.asarray(pos, dtype=float)
     rot = np.asarray(rot, dtype=float)
     if pos.ndim != 2 or pos.shape[1] != 3 or rot.shape != (pos.shape[0], 3, 3):
@@ -61,11 +62,12 @@ def _check_poses(pos: np.ndarray, rot: np.ndarray, what: str) -> tuple[np.ndarra
             f"{what}: positions must be (N, 3) and rotations (N, 3, 3), "
             f"got {pos.shape} and {rot.shape}"
         )
-    if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(rot))):
+    if not np.isfinite(pos.sum() + rot.sum()):  # any nan/inf entry makes the sum non-finite
         raise CollisionError(f"{what}: poses must be finite")
-    err = np.abs(np.einsum("nji,njk->nik", rot, rot) - np.eye(3)).max(initial=0.0)
-    if err > _ROTATION_TOL or np.any(np.linalg.det(rot) <= 0.0):
-        raise CollisionError(f"{what}: rotations must be proper (max |RᵀR - I| = {err:.2e})")
+    if proper:
+        err = np.abs(np.einsum("nji,njk->nik", rot, rot) - np.eye(3)).max(initial=0.0)
+        if err > _ROTATION_TOL or np.any(np.linalg.det(rot) <= 0.0):
+            raise CollisionError(f"{what}: rotations must be proper (max |RᵀR - I| = {err:.2e})")
     return pos, rot
 
 
@@ -83,7 +85,8 @@ def proximity_batch(
 
     Args:
         shape_a, shape_b: the primitives.
-        pos_a, pos_b: (N, 3) body origins [m]. rot_a, rot_b: (N, 3, 3) body-to-world.
+        pos_a, pos_b: (N, 3) body origins [m]. rot_a, rot_b: (N, 3, 3) body-to-world
+            rotations (sphere/capsule pairs read only the axis ``R[:, 2]``).
         gradient: closed-form pairs skip the gradient when False (SOCP pairs always have it).
 
     Returns:
@@ -91,14 +94,25 @@ def proximity_batch(
     """
     _check_shape(shape_a, "shape_a")
     _check_shape(shape_b, "shape_b")
-    pos_a, rot_a = _check_poses(pos_a, rot_a, "pose_a")
-    pos_b, rot_b = _check_poses(pos_b, rot_b, "pose_b")
+    closed_form = is_capsule_like(shape_a) and is_capsule_like(shape_b)
+    # The closed form reads only the axes R[:, 2] and checks that they are unit vectors.
+    pos_a, rot_a = _check_poses(pos_a, rot_a, "pose_a", proper=not closed_form)
+    pos_b, rot_b = _check_poses(pos_b, rot_b, "pose_b", proper=not closed_form)
     if pos_a.shape != pos_b.shape:
         raise CollisionError(f"pose_a and pose_b batch sizes differ: {pos_a.shape}, {pos_b.shape}")
-    if is_capsule_like(shape_a) and is_capsule_like(shape_b):
+    if closed_form:
         (r_a, l_a), (r_b, l_b) = capsule_params(shape_a), capsule_params(shape_b)
         return capsule_proximity(
-            pos_a, rot_a[:, :, 2], r_a, l_a, pos_b, rot_b[:, :, 2], r_b, l_b, gradient=gradient
+            pos_a,
+            rot_a[:, :, 2],
+            r_a,
+            l_a,
+            pos_b,
+            rot_b[:, :, 2],
+            r_b,
+            l_b,
+            gradient=gradient,
+            check_axes=True,
         )
     return socp_proximity(shape_a, shape_b, pos_a, rot_a, pos_b, rot_b)
 
