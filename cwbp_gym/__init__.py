@@ -31,3 +31,4 @@ __all__ = [
     "RobotModelError",
     "__version__",
 ]
+from cwbp_gym.envs import registration as _registration  # noqa: F401  (registers the envs)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 import os
 from collections import OrderedDict
 from typing import Any, ClassVar
@@ -126,6 +127,45 @@ class G1TrackBase(gym.Env):
         randomize.scale_mass_inertia(m, ix.mass_bodies, self._mass0, self._inertia0, alpha)
         mujoco.mj_setConst(m, self.data)
         return {"friction": float("nan") if mu is None else mu, "mass_scale": alpha}
+
+    def reset_disturbances(self, rng: np.random.Generator) -> None:
+        """Schedule the first base push and hand push pulses of an episode."""
+        dr = self.config.randomisation
+        self._next_push = (
+            randomize.sample_uniform(rng, dr.base_push.interval) if dr.base_push else math.inf
+        )
+        gap = dr.hand_push.interval if dr.hand_push else None
+        self._pulse_start = [
+            randomize.sample_uniform(rng, gap) if gap else math.inf for _ in range(2)
+        ]
+        self._pulse_end = [0.0, 0.0]
+        self._pulse_force = np.zeros((2, 3))
+        self._arm = np.zeros(3)
+
+    def disturb(self, rng: np.random.Generator) -> None:
+        """Table I pushes due at the current time: a base (x, y) velocity change, and palm
+        force pulses applied as a wrench at the palm link's CoM (force and its moment)."""
+        dr, d, t = self.config.randomisation, self.data, self.data.time
+        if t >= self._next_push:
+            d.qvel[0:2] += randomize.sample_push_velocity(rng, dr.base_push.velocity)
+            self._next_push = t + randomize.sample_uniform(rng, dr.base_push.interval)
+        for h in (0, 1):
+            if t >= self._pulse_start[h]:
+                self._pulse_force[h], length = randomize.sample_hand_push(rng, dr.hand_push)
+                self._pulse_end[h] = t + length
+                self._pulse_start[h] = (
+                    t + length + randomize.sample_uniform(rng, dr.hand_push.interval)
+                )
+            if self._pulse_end[h] > 0.0:
+                body = self.index.hand_bodies[h]
+                if t < self._pulse_end[h]:
+                    f = self._pulse_force[h]
+                    mujoco.mju_sub3(self._arm, d.site_xpos[self.index.hand_sites[h]], d.xipos[body])
+                    d.xfrc_applied[body, 0:3] = f
+                    mujoco.mju_cross(d.xfrc_applied[body, 3:6], self._arm, f)
+                else:
+                    d.xfrc_applied[body] = 0.0
+                    self._pulse_end[h] = 0.0
 
     # -- physics --------------------------------------------------------------------------
     def place(self, qpos: np.ndarray, qvel: np.ndarray, ctrl: np.ndarray) -> None:

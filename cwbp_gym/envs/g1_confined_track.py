@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -98,15 +97,19 @@ class G1ConfinedTrackEnv(G1TrackBase):
             {g: spaces.Box(-cfg.bound, cfg.bound, (n,), np.float32) for g, n in dims.items()}
         )
         self.action_space = spaces.Box(-1.0, 1.0, (self.nu,), np.float32)
-        self._n_policy = dims["policy"]
-        self._noise_idx = obs_terms.noise_slots(self.observation_structure["policy"], self.nu)
+        self._n_policy, self._n_critic, self._bound = dims["policy"], dims["critic"], cfg.bound
+        self._buf = np.empty(dims["critic"] + dims["policy"])  # [critic | policy] float64
+        plus, minus, src = obs_terms.noise_slots(self.observation_structure["policy"], self.nu)
+        self._noise_dst = dims["critic"] + np.concatenate([plus, minus])
+        self._noise_src = np.concatenate([np.arange(len(plus)), src])
+        self._noise_sign = np.concatenate([np.ones(len(plus)), -np.ones(len(src))])
         noise = self.config.randomisation.noise
         self._noise = None if noise is None else randomize.noise_scales(noise, self.nu)
-        rc = self.config.reward
-        self._ema_alpha = min(1.0, self.dt / rc.contact_ema_tau)
-        self._plan = 0
-        self._ref = self.reference(0)
-        self._k = 0
+        self._noise_rows = np.zeros((0, len(self._noise_dst)))
+        self._noise_next = 0
+        self._ema_alpha = min(1.0, self.dt / self.config.reward.contact_ema_tau)
+        self._range = cfg.obstacle_range
+        self._plan, self._ref, self._k = 0, self.reference(0), 0
 
     # -- episode --------------------------------------------------------------------------
     def reset(
@@ -121,7 +124,7 @@ class G1ConfinedTrackEnv(G1TrackBase):
             plan = self.plans.index(self.dataset[key]) if isinstance(key, str) else int(key)
             xy = self.plans[plan].initial_base_xy.copy()
         self._plan, self._ref = plan, (ref := self.reference(plan))
-        last = max(0, ref.n_steps - round(self.config.reset.tail / self.dt))
+        last = max(0, ref.n_steps - 1 - round(self.config.reset.tail / self.dt))
         k0 = int(rng.integers(last + 1)) if self.config.reset.random_phase else 0
         self._k = int(options.get("step", k0))
         if not 0 <= self._k < ref.n_steps:
@@ -130,143 +133,103 @@ class G1ConfinedTrackEnv(G1TrackBase):
         qpos[0:2] += xy - self.plans[plan].initial_base_xy
         self.place(qpos, ref.qvel[self._k], ref.qpos[self._k, 7:])
         self._action = np.zeros(self.nu)
-        self._torques = np.zeros((self.config.observation.torque_history, self.nu))
-        self._torques[:] = self.data.actuator_force / self.index.effort
+        self._torques = np.tile(
+            self.data.actuator_force / self.index.effort,
+            (self.config.observation.torque_history, 1),
+        )
         self._hip = self._pelvis = 0.0
-        dr = self.config.randomisation
-        self._next_push = (
-            randomize.sample_uniform(rng, dr.base_push.interval) if dr.base_push else math.inf
-        )
-        self._pulse_start = np.array(
-            [
-                randomize.sample_uniform(rng, dr.hand_push.interval) if dr.hand_push else math.inf
-                for _ in range(2)
-            ]
-        )
-        self._pulse_end = np.zeros(2)
-        self._pulse_force = np.zeros((2, 3))
+        self.reset_disturbances(rng)
+        self._noise_next = len(self._noise_rows)  # draw afresh from the reseeded generator
         obs, _ = self._observe()
         return obs, {**self._info(False), "spawn_xy": xy, **draws}
 
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict]:
         a = validate_action(action, self.nu)
-        ref, d = self._ref, self.data
+        ref, d, tc = self._ref, self.data, self.config.termination
         d.ctrl[:] = joint_targets(ref.qpos[self._k + 1, 7:], self.action_scale, a)
-        self._disturb()
+        self.disturb(self.np_random)
         unstable = self.simulate()
-        self._k += 1
-        k = self._k
+        self._k = k = self._k + 1
         self._torques[1:] = self._torques[:-1]
-        self._torques[0] = d.actuator_force / self.index.effort
+        np.divide(d.actuator_force, self.index.effort, out=self._torques[0])
         prev, self._action = self._action, a
         obs, m = self._observe()
-        R = m["R"]
-        fall = terminations.root_fall(
-            float(d.qpos[2]), float(ref.qpos[k, 2]), self.config.termination.max_base_drop
-        )
-        tilt = terminations.excessive_tilt(R, ref.rot[k], self.config.termination.max_tilt)
+        fall = terminations.root_fall(float(d.qpos[2]), float(ref.qpos[k, 2]), tc.max_base_drop)
+        tilt = terminations.excessive_tilt(m["R"], ref.rot[k], tc.max_tilt)
         terminated = bool(unstable or fall or tilt)
         truncated = bool(not terminated and terminations.guide_exhausted(k, ref.n_steps))
-        flags = self.data.sensordata[self.index.flag_adr]
-        a_ = self._ema_alpha
-        self._hip = rewards.contact_ema(self._hip, bool(flags[0] > 0 or flags[1] > 0), a_)
-        self._pelvis = rewards.contact_ema(self._pelvis, bool(flags[2] > 0), a_)
+        hip_l, hip_r, pelvis = d.sensordata[self.index.flag_adr].tolist()
+        self._hip = rewards.contact_ema(self._hip, hip_l > 0 or hip_r > 0, self._ema_alpha)
+        self._pelvis = rewards.contact_ema(self._pelvis, pelvis > 0, self._ema_alpha)
         terms = self._reward_terms(m, a, prev, alive=not terminated)
         info = self._info(unstable)
-        info.update(root_fall=fall, excessive_tilt=tilt)
-        info.update({f"reward_{n}": v for n, v in terms.items()})
+        info["root_fall"], info["excessive_tilt"] = fall, tilt
+        for name, value in terms.items():
+            info["reward_" + name] = value
         if self.render_mode == "human":
             self.render()
         return obs, float(sum(terms.values())), terminated, truncated, info
 
     # -- terms ----------------------------------------------------------------------------
-    def _disturb(self) -> None:
-        """Base pushes (velocity change) and hand push pulses (palm forces) of Table I."""
-        dr, d, rng, t = self.config.randomisation, self.data, self.np_random, self.data.time
-        if t >= self._next_push:
-            d.qvel[0:2] += randomize.sample_push_velocity(rng, dr.base_push.velocity)
-            self._next_push = t + randomize.sample_uniform(rng, dr.base_push.interval)
-        if dr.hand_push is None:
-            return
-        for h in range(2):
-            if t >= self._pulse_start[h]:
-                self._pulse_force[h], length = randomize.sample_hand_push(rng, dr.hand_push)
-                self._pulse_end[h] = t + length
-                self._pulse_start[h] = self._pulse_end[h] + randomize.sample_uniform(
-                    rng, dr.hand_push.interval
-                )
-            body = self.index.hand_bodies[h]
-            if t < self._pulse_end[h]:  # a wrench at the palm: force and its moment at the CoM
-                f = self._pulse_force[h]
-                arm = d.site_xpos[self.index.hand_sites[h]] - d.xipos[body]
-                d.xfrc_applied[body, 0:3] = f
-                d.xfrc_applied[body, 3:6] = np.cross(arm, f)
-            elif self._pulse_end[h] > 0.0:
-                d.xfrc_applied[body] = 0.0
-                self._pulse_end[h] = 0.0
-
-    def _observe(self) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    def _observe(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Both observation groups, and the clean quantities the reward reuses."""
         d, ix, ref, k = self.data, self.index, self._ref, self._k
-        cfg = self.config.observation
         p, R = d.qpos[0:3], d.xmat[ix.root].reshape(3, 3)
-        meas = np.concatenate(
-            [d.qvel[0:3] @ R, d.qvel[3:6], obs_terms.projected_gravity(R), d.qpos[7:], d.qvel[6:]]
-        )
-        sites = d.site_xpos[ix.frame_sites]
-        ee = obs_terms.in_base(d.site_xpos[ix.ee_sites], p, R)
+        meas = np.concatenate([d.qvel[0:3] @ R, d.qvel[3:6], -R[2], d.qpos[7:], d.qvel[6:]])
         block = d.sensordata[ix.contact_adr : ix.contact_adr + 28].reshape(4, 7)
-        found = block[:, 0] > 0
+        found = block[:, 0] > 0.0
         force = -block[:, 1:4]  # the sensor reports the robot's force on the environment
-        com_err = (ref.com[k] - d.subtree_com[ix.root]) @ R
-        q_err = ref.qpos[k, 7:] - meas[9 : 9 + self.nu]
-        ee_err = ref.ee_rel[k] - ee
-        vec = np.concatenate(
-            [
-                (ref.qpos[k, 0:3] - p) @ R,
-                obs_terms.base_orientation_error(R, ref.rot[k]),
-                ref.vel_base[k] - meas[0:6],
-                com_err,
-                q_err,
-                ref.qvel[k, 6:] - meas[9 + self.nu :],
-                ee_err.ravel(),
-                meas,
-                self._action,
-                self._torques.ravel(),
-                obs_terms.obstacle_distance(
-                    sites, ix.obstacle_A, ix.obstacle_b, ix.obstacle_starts, cfg.obstacle_range
-                ),
-                ref.progress[k],
-                ref.lookahead[k],
-                obs_terms.in_base(ref.ee_window[k], p, R).ravel(),
-                force.ravel() / ix.weight,
-                (obs_terms.in_base(block[:, 4:7], p, R) * found[:, None]).ravel(),
-                found,
-            ]
-        )
-        np.clip(vec, -cfg.bound, cfg.bound, out=vec)
-        policy = vec[: self._n_policy].copy()
+        frames = d.site_xpos[ix.frame_sites]  # (7, 3) torso, then the tracked frames
+        # every world point the terms need, in the base frame, in one product:
+        # [ref base, ref CoM, look-ahead ee (6 L)] + [CoM, tracked ee (6), contacts (4)]
+        pts = np.concatenate([ref.points[k], d.subtree_com[ix.root : ix.root + 1],
+                              frames[1:], block[:, 4:7]])  # fmt: skip
+        base = (pts - p) @ R
+        n = ref.points.shape[1]
+        com_err = base[1] - base[n]
+        ee_err = (ref.ee_rel[k] - base[n + 1 : n + 7]).ravel()
+        joint_err = ref.joints[k] - meas[9:]
+        buf = self._buf
+        np.concatenate([
+            base[0], (ref.rot2[k] @ R).ravel(), ref.vel_base[k] - meas[0:6], com_err, joint_err,
+            ee_err, meas, self._action, self._torques.ravel(),
+            obs_terms.obstacle_distance(frames, ix.obstacle_A, ix.obstacle_b, ix.n_faces,
+                                        self._range),
+            ref.progress[k], ref.lookahead[k], base[2:n].ravel(), force.ravel() / ix.weight,
+            (base[n + 7 :] * found[:, None]).ravel(), found,
+        ], out=buf[: self._n_critic])  # fmt: skip
+        buf[self._n_critic :] = buf[: self._n_policy]
         if self._noise is not None:
-            n = self.np_random.uniform(-1.0, 1.0, self._noise.shape) * self._noise
-            plus, minus, src = self._noise_idx
-            policy[plus] += n
-            policy[minus] -= n[src]
-            np.clip(policy, -cfg.bound, cfg.bound, out=policy)
-        obs = {"policy": policy.astype(np.float32), "critic": vec.astype(np.float32)}
-        return obs, {"R": R, "q_err": q_err, "com_err": com_err, "ee_err": ee_err, "force": force}
+            buf[self._noise_dst] += self._noise_row()
+        np.minimum(np.maximum(buf, -self._bound, out=buf), self._bound, out=buf)
+        out = buf.astype(np.float32)
+        obs = {"policy": out[self._n_critic :], "critic": out[: self._n_critic]}
+        return obs, {"R": R, "q_err": joint_err[: self.nu], "com_err": com_err,
+                     "ee_err": ee_err, "force": force}  # fmt: skip
+
+    def _noise_row(self) -> np.ndarray:
+        """Signed Table I noise for the policy slots of one step (drawn 64 steps at a time)."""
+        if self._noise_next >= len(self._noise_rows):
+            u = self.np_random.uniform(-1.0, 1.0, (64, len(self._noise))) * self._noise
+            self._noise_rows = u[:, self._noise_src] * self._noise_sign
+            self._noise_next = 0
+        self._noise_next += 1
+        return self._noise_rows[self._noise_next - 1]
 
     def _reward_terms(
-        self, m: dict[str, np.ndarray], a: np.ndarray, prev: np.ndarray, *, alive: bool
+        self, m: dict[str, Any], a: np.ndarray, prev: np.ndarray, *, alive: bool
     ) -> dict[str, float]:
         ref, k, rc = self._ref, self._k, self.config.reward
-        df = m["force"] - ref.force[k]
-        has_forces = self.plans[self._plan].contact_forces is not None
+        q_err, com_err, ee_err = m["q_err"], m["com_err"], m["ee_err"]
+        forces = self.plans[self._plan].contact_forces is not None
+        df = (m["force"] - ref.force[k]).ravel()
         return rewards.reward_terms(
             rc,
-            joint_sq=float(m["q_err"] @ m["q_err"]) / self.nu,
-            com_sq=float(m["com_err"] @ m["com_err"]),
-            ee_sq=float(np.mean(m["ee_err"] ** 2)) * 3,
-            foot_force_sq=float(np.sum(df[:2] ** 2)) / 2 if has_forces else None,
-            hand_force_sq=float(np.sum(df[2:] ** 2)) / 2 if has_forces else None,
+            joint_sq=float(q_err @ q_err) / self.nu,
+            com_sq=float(com_err @ com_err),
+            ee_sq=float(ee_err @ ee_err) / 6.0,
+            foot_force_sq=float(df[:6] @ df[:6]) / 2.0 if forces else None,
+            hand_force_sq=float(df[6:] @ df[6:]) / 2.0 if forces else None,
             cone=rewards.friction_cone_violation(
                 m["force"], ref.normal[k], ref.active[k], rc.friction_cone_mu, self.index.weight
             ),
@@ -285,5 +248,5 @@ class G1ConfinedTrackEnv(G1TrackBase):
             "step": self._k,
             "time": self._k * self.dt,
             "sim_unstable": unstable,
-            "sim_warnings": ",".join(self.warnings()),
+            "sim_warnings": ",".join(self.warnings()) if unstable else "",
         }

@@ -45,21 +45,25 @@ def projected_gravity(R: np.ndarray) -> np.ndarray:
 
 
 def obstacle_distance(
-    points: np.ndarray, A: np.ndarray, b: np.ndarray, starts: np.ndarray, max_range: float
+    points: np.ndarray, A: np.ndarray, b: np.ndarray, n_faces: int, max_range: float
 ) -> np.ndarray:
-    """(n,) signed distance [m] of each point (n, 3) to the nearest obstacle ``A x <= b``
-    (faces of obstacle i from ``starts[i]``), clipped to ±``max_range``.
+    """(n,) signed distance [m] of each point (n, 3) to the nearest obstacle, clipped to
+    ±``max_range``. Obstacle i is ``A x <= b`` over rows ``i·F .. (i+1)·F`` (F = ``n_faces``;
+    shorter obstacles are padded with never-active faces ``0 x <= 1e9``).
 
     Inside: the largest face value (exact). Outside: the norm of the positive face values,
-    exact for boxes and in the face regions of any polytope.
+    exact for boxes and in the face regions of any polytope. Both at once:
+    ``|max(s, 0)| + min(max_j s_j, 0)``.
     """
     if A.shape[0] == 0:
         return np.full(points.shape[0], max_range)
-    s = points @ A.T - b  # (n, K)
-    inside = np.maximum.reduceat(s, starts, axis=1)  # (n, n_obstacles)
-    outside = np.sqrt(np.add.reduceat(np.square(np.maximum(s, 0.0)), starts, axis=1))
-    d = np.where(inside > 0.0, outside, inside).min(axis=1)
-    return np.clip(d, -max_range, max_range)
+    s = (points @ A.T - b).reshape(points.shape[0], -1, n_faces)  # (n, n_obstacles, F)
+    inside = np.minimum(np.maximum.reduce(s, axis=2), 0.0)
+    np.maximum(s, 0.0, out=s)
+    np.multiply(s, s, out=s)
+    d = np.sqrt(np.add.reduce(s, axis=2)) + inside
+    d = np.minimum.reduce(d, axis=1)
+    return np.minimum(np.maximum(d, -max_range, out=d), max_range, out=d)
 
 
 @dataclass(frozen=True)

@@ -54,6 +54,9 @@ class Reference:
     progress: np.ndarray  # (N+1, 2) fraction of the plan and of the current phase elapsed
     lookahead: np.ndarray  # (N+1, L * 28) per offset: active (4), force / (m g) (12), normal (12)
     ee_window: np.ndarray  # (N+1, L * 6, 3) [m] TRACKED_FRAMES world positions per offset
+    points: np.ndarray  # (N+1, 2 + 6 L, 3) [m] base position, CoM, then ee_window (world)
+    rot2: np.ndarray  # (N+1, 2, 3) first two columns of ``rot``, as rows
+    joints: np.ndarray  # (N+1, 2 nu) joint positions [rad] then velocities [rad/s]
 
 
 def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
@@ -143,6 +146,8 @@ def build_reference(
         ],
         axis=2,
     )  # (N+1, L, 28)
+    window = ee_world[idx].reshape(n + 1, -1, 3)
+    nu = qpos.shape[1] - 7
     return Reference(
         plan_id=plan.job_id,
         n_steps=n,
@@ -160,5 +165,8 @@ def build_reference(
         phase=phase,
         progress=progress,
         lookahead=look.reshape(n + 1, -1),
-        ee_window=ee_world[idx].reshape(n + 1, -1, 3),
+        ee_window=window,
+        points=np.concatenate([qpos[:, None, 0:3], com[:, None], window], axis=1),
+        rot2=np.ascontiguousarray(np.swapaxes(rot[:, :, :2], 1, 2)),
+        joints=np.concatenate([qpos[:, 7:], qvel[:, 6 : 6 + nu]], axis=1),
     )

@@ -49,10 +49,14 @@ def friction_cone_violation(
 ) -> float:
     """Σ over planned contacts of ``(max(0, |f_t| - μ f_n) / (m g))²``: force (n, 3) [N] on
     the robot, normals (n, 3), active (n,) bool, ``weight`` = m g [N]."""
-    fn = np.einsum("ij,ij->i", force, normal)  # (n,) [N]
-    ft = np.linalg.norm(force - fn[:, None] * normal, axis=1)
-    hinge = np.maximum(ft - mu * fn, 0.0) * active / weight
-    return float(hinge @ hinge)
+    total = 0.0
+    for f, n, on in zip(force.tolist(), normal.tolist(), active.tolist(), strict=True):
+        if on:
+            fn = f[0] * n[0] + f[1] * n[1] + f[2] * n[2]  # [N] normal component
+            ft = math.sqrt(max(f[0] ** 2 + f[1] ** 2 + f[2] ** 2 - fn * fn, 0.0))
+            hinge = max(ft - mu * fn, 0.0) / weight
+            total += hinge * hinge
+    return total
 
 
 def contact_ema(previous: float, in_contact: bool, alpha: float) -> float:

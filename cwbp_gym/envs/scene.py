@@ -69,9 +69,9 @@ class SceneIndex:
     hand_bodies: np.ndarray  # (2,) bodies of the palms (hand pushes)
     hand_sites: np.ndarray  # (2,) palm sites (push application points)
     weight: float  # [N] nominal robot weight m g
-    obstacle_A: np.ndarray  # (K, 3) stacked outward face normals of the testbed obstacles
-    obstacle_b: np.ndarray  # (K,) [m]
-    obstacle_starts: np.ndarray  # (n_obstacles,) first face of each obstacle
+    obstacle_A: np.ndarray  # (n_obstacles * F, 3) outward face normals, F rows per obstacle
+    obstacle_b: np.ndarray  # (n_obstacles * F,) [m]
+    n_faces: int  # F: faces per obstacle after padding
 
 
 def _ids(model: mujoco.MjModel, kind: mujoco.mjtObj, names: tuple[str, ...]) -> np.ndarray:
@@ -96,10 +96,10 @@ def index_scene(model: mujoco.MjModel, testbed: Testbed, mass_links: tuple[str, 
     robot = model.body_rootid[model.geom_bodyid] == root
     colliding = (model.geom_contype != 0) | (model.geom_conaffinity != 0)
     palms = tuple(g1.PLANNING_FRAMES[p].link for p in g1.PALM_FRAMES)
-    obstacles = testbed.obstacles
-    A = np.concatenate([o.A for o in obstacles]) if obstacles else np.zeros((0, 3))
-    b = np.concatenate([o.b for o in obstacles]) if obstacles else np.zeros(0)
-    starts = np.cumsum([0] + [len(o.b) for o in obstacles[:-1]]) if obstacles else np.zeros(0)
+    F = max((len(o.b) for o in testbed.obstacles), default=0)
+    A, b = np.zeros((len(testbed.obstacles), F, 3)), np.full((len(testbed.obstacles), F), 1e9)
+    for i, o in enumerate(testbed.obstacles):  # padding rows 0 x <= 1e9 are never active
+        A[i, : len(o.b)], b[i, : len(o.b)] = o.A, o.b
     return SceneIndex(
         root=int(root),
         ee_sites=_ids(model, mujoco.mjtObj.mjOBJ_SITE, TRACKED_FRAMES),
@@ -112,7 +112,7 @@ def index_scene(model: mujoco.MjModel, testbed: Testbed, mass_links: tuple[str, 
         hand_bodies=_ids(model, mujoco.mjtObj.mjOBJ_BODY, palms),
         hand_sites=_ids(model, mujoco.mjtObj.mjOBJ_SITE, g1.PALM_FRAMES),
         weight=float(model.body_subtreemass[root] * -model.opt.gravity[2]),
-        obstacle_A=A,
-        obstacle_b=b,
-        obstacle_starts=starts.astype(np.int64),
+        obstacle_A=A.reshape(-1, 3),
+        obstacle_b=b.reshape(-1),
+        n_faces=F,
     )

@@ -1,0 +1,22 @@
+"""Adapters of the `G1ConfinedTrack-*` envs to RL libraries: Stable-Baselines3 (flat policy
+observation) and rsl-rl (batched `VecEnv` with `TensorDict` groups). Each module imports
+its library only when used."""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+__all__ = ["PolicyObservation", "RslRlVecEnv", "make_sb3_vec_env"]
+
+_LAZY = {
+    "PolicyObservation": "cwbp_gym.wrappers.sb3",
+    "make_sb3_vec_env": "cwbp_gym.wrappers.sb3",
+    "RslRlVecEnv": "cwbp_gym.wrappers.rsl_rl",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
