@@ -89,7 +89,9 @@ def _row(shape_a, shape_b, n: int, n_single: int, repeats: int) -> list[float]:
     req = coal.DistanceRequest()
     req.enable_signed_distance = True
     res = coal.DistanceResult()
-    tfs = [(coal.Transform3s(ra[i] @ la, pa[i]), coal.Transform3s(rb[i] @ lb, pb[i])) for i in range(n)]
+    tfs = [
+        (coal.Transform3s(ra[i] @ la, pa[i]), coal.Transform3s(rb[i] @ lb, pb[i])) for i in range(n)
+    ]
     rot_a, rot_b = ra @ la, rb @ lb
 
     def coal_query() -> None:

@@ -16,10 +16,12 @@ diag(1, -1, -1, -1)``, ``t ≥ 0``; the proximity problems never put a block at 
 
 and ``t_k = 0`` / ``λ_j = 0`` for inactive ones. Where the multipliers are not unique (a
 polytope vertex shared by more than three faces, parallel faces) the system is
-rank-deficient but consistent and minimum-norm (pseudo-inverse) steps are used. A polished
+rank-deficient but consistent: problems that LU-based Newton steps do not polish are
+retried with minimum-norm steps (normal equations with a 1e-13 relative
+Levenberg-Marquardt term, the pseudo-inverse step to rounding). A polished
 solution is kept only if the residual falls below ``1e-12 (1 + max |λ|)`` with
-``t, λ ≥ 0`` and the inactive rows feasible; else the IPM solution stands (e.g. a contact
-feature about to change).
+``t, λ ≥ -1e-9`` and the inactive rows feasible to 1e-9; else the IPM solution stands
+(e.g. a contact feature about to change).
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from cwbp_planner.collision.socp import SocpSolution
 __all__ = ["polish"]
 
 _JN = np.array([1.0, -1.0, -1.0, -1.0])
+_FEAS_TOL = 1e-9  # slack allowed on inactive rows and on the multipliers' signs
 
 
 def _jacobian(t, g_q, jsg, g_lp, act_q, act_lp) -> np.ndarray:
@@ -38,7 +41,9 @@ def _jacobian(t, g_q, jsg, g_lp, act_q, act_lp) -> np.ndarray:
     nb, n_soc, _, n = g_q.shape
     n_lp = g_lp.shape[1]
     jac = np.zeros((nb, n + n_soc + n_lp, n + n_soc + n_lp))
-    jac[:, :n, :n] = -np.einsum("nk,nkji,j,nkjl->nil", t, g_q, _JN, g_q)
+    gq = g_q.reshape(nb, 4 * n_soc, n)
+    weight = (t[:, :, None] * _JN).reshape(nb, 4 * n_soc, 1)  # t_k J on each block's rows
+    jac[:, :n, :n] = -np.swapaxes(gq * weight, 1, 2) @ gq
     jac[:, :n, n : n + n_soc] = np.swapaxes(jsg, 1, 2)
     jac[:, :n, n + n_soc :] = np.swapaxes(g_lp, 1, 2)
     jac[:, n : n + n_soc, :n] = np.where(act_q[..., None], -jsg, 0.0)
@@ -48,22 +53,26 @@ def _jacobian(t, g_q, jsg, g_lp, act_q, act_lp) -> np.ndarray:
     return jac
 
 
-def _solve(jac: np.ndarray, res: np.ndarray, minimum_norm: bool) -> np.ndarray:
-    """Newton steps (N, size): LU, or the minimum-norm (pseudo-inverse) step for the
-    rank-deficient but consistent systems of non-unique multipliers; 0 if singular."""
-    if minimum_norm:
-        return np.einsum("nij,nj->ni", np.linalg.pinv(jac, rcond=1e-11), res)
-    try:
-        return np.linalg.solve(jac, res[..., None])[..., 0]
-    except np.linalg.LinAlgError:
-        det = np.linalg.det(jac)
-        ok = np.isfinite(det) & (det != 0.0)
-        step = np.zeros_like(res)
-        step[ok] = np.linalg.solve(jac[ok], res[ok][..., None])[..., 0]
-        return step
+def _solve(jac: np.ndarray, res: np.ndarray, regularised: bool) -> np.ndarray:
+    """Newton steps (N, size): LU, or the regularised normal equations ``(JᵀJ + μI) δ = Jᵀr``
+    (``μ = 1e-13 tr JᵀJ``), the minimum-norm (pseudo-inverse) step to rounding where the
+    multipliers are not unique and the system is rank-deficient but consistent."""
+    if not regularised:
+        try:
+            return np.linalg.solve(jac, res[..., None])[..., 0]
+        except np.linalg.LinAlgError:  # exactly singular systems: those take the other step
+            det = np.linalg.det(jac)
+            ok = np.isfinite(det) & (det != 0.0)
+            step = _solve(jac, res, regularised=True)
+            step[ok] = np.linalg.solve(jac[ok], res[ok][..., None])[..., 0]
+            return step
+    jt = np.swapaxes(jac, 1, 2)
+    jtj = jt @ jac
+    mu = 1e-13 * np.trace(jtj, axis1=1, axis2=2)[:, None, None] * np.eye(jac.shape[1])
+    return np.linalg.solve(jtj + mu, jt @ res[..., None])[..., 0]
 
 
-def _newton(c, G, h, n_lp, n_soc, sol, steps, tol, minimum_norm):
+def _newton(c, G, h, n_lp, n_soc, sol, steps, tol, regularised):
     """Newton iterations from ``sol``; returns ``(z, s, λ, good)``."""
     nb, _, n = G.shape
     g_lp, g_q = G[:, :n_lp], G[:, n_lp:].reshape(nb, n_soc, 4, n)
@@ -89,18 +98,18 @@ def _newton(c, G, h, n_lp, n_soc, sol, steps, tol, minimum_norm):
         if it == steps or todo.size == 0:
             break
         jac = _jacobian(t[todo], g_q[todo], jsg[todo], g_lp[todo], act_q[todo], act_lp[todo])
-        step = _solve(jac, res[todo], minimum_norm)
+        step = _solve(jac, res[todo], regularised)
         z[todo] -= step[:, :n]
         t[todo] -= step[:, n : n + n_soc]
         lam_lp[todo] -= step[:, n + n_soc :]
-    feas_lp = np.all(act_lp | (s_lp >= -tol), axis=1)
+    feas_lp = np.all(act_lp | (s_lp >= -_FEAS_TOL), axis=1)
     gap_q = s_q[..., 0] - np.linalg.norm(s_q[..., 1:], axis=-1)
-    feas_q = np.all(act_q | (gap_q >= -tol), axis=1)
+    feas_q = np.all(act_q | (gap_q >= -_FEAS_TOL), axis=1)
     lam = np.concatenate([lam_lp, (t[..., None] * js).reshape(nb, -1)], axis=1)
     s = np.concatenate([s_lp, s_q.reshape(nb, -1)], axis=1)
     apex = np.any(act_q & (s_q[..., 0] <= 1e-8), axis=1)  # λ = t J s does not hold there
     good = (rnorm <= tol * (1.0 + np.abs(lam).max(axis=1))) & feas_lp & feas_q & ~apex
-    good &= np.all(t >= -tol, axis=1) & np.all(lam_lp >= -tol, axis=1)
+    good &= np.all(t >= -_FEAS_TOL, axis=1) & np.all(lam_lp >= -_FEAS_TOL, axis=1)
     return z, s, lam, good
 
 
@@ -121,12 +130,12 @@ def polish(
     good = np.zeros(G.shape[0], dtype=bool)
     todo = np.arange(G.shape[0])
     with np.errstate(all="ignore"):
-        for minimum_norm in (False, True):  # LU for all, then pseudo-inverse for the rest
+        for regularised in (False, True):  # LU for all, then the minimum-norm steps
             if todo.size == 0:
                 break
             part = SocpSolution(sol.z[todo], sol.s[todo], sol.lam[todo], sol.iterations[todo])
             zp, sp, lp, ok = _newton(
-                c, G[todo], h[todo], n_lp, n_soc, part, steps, tol, minimum_norm
+                c, G[todo], h[todo], n_lp, n_soc, part, steps, tol, regularised
             )
             idx = todo[ok]
             z[idx], s[idx], lam[idx], good[idx] = zp[ok], sp[ok], lp[ok], True

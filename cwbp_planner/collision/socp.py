@@ -8,9 +8,9 @@ with ``K = R₊^{n_lp} × (Q⁴)^{n_soc}`` (``Q⁴ = {(t, u) : ‖u‖ ≤ t}``)
 It is the Mehrotra predictor-corrector method with Nesterov-Todd scaling of CVXOPT's
 ``conelp`` (Vandenberghe, "The CVXOPT linear and quadratic cone program solvers", 2010):
 infeasible start from the least-squares points, the normal equations
-``(W⁻¹G)ᵀ(W⁻¹G) Δz = r`` solved through a batched QR of ``W⁻¹G`` (``n × n``) with one step
-of iterative refinement, step lengths in the scaled space and 0.99 of the step to the
-boundary. Converged problems leave the batch.
+``(W⁻¹G)ᵀ(W⁻¹G) Δz = r`` (``n × n``) by batched Cholesky with one step of iterative
+refinement (QR of ``W⁻¹G`` where Cholesky fails), step lengths in the scaled space and
+0.99 of the step to the boundary. Converged problems leave the batch.
 
 **Tolerance.** A problem stops when the duality gap ``sᵀλ ≤ tol``, the primal residual
 ``‖Gz + s - h‖ ≤ tol max(1, ‖h‖)`` and the dual residual ``‖Gᵀλ + c‖ ≤ 100 tol`` (default
@@ -28,6 +28,17 @@ import numpy as np
 from cwbp_planner.collision.errors import CollisionError
 
 __all__ = ["SocpSolution", "solve_socp"]
+
+
+def _mv(a: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Batched matrix-vector product ``a @ x``: (N, p, q) x (N, q) -> (N, p)."""
+    return (a @ x[..., None])[..., 0]
+
+
+def _mtv(a: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Batched ``aᵀ @ x``: (N, p, q) x (N, p) -> (N, q)."""
+    return (x[:, None, :] @ a)[:, 0]
+
 
 _DUAL_SLACK = 100.0  # the dual residual is held to 100 tol: W⁻¹ rounding limits it
 _ACCEPT = 100.0  # a stalled problem's best iterate is accepted within 100x the tolerances
@@ -129,8 +140,23 @@ class _Cone:
         scale = 1.0 / d if inverse else d
         lp = lp * (scale if x.ndim == 2 else scale[..., None])
         soc = soc.reshape(x.shape[0], self.n_soc, 4, *x.shape[2:])
-        soc = np.einsum("nkij,nkj...->nki...", w, soc)
+        soc = w @ soc if x.ndim == 3 else (w @ soc[..., None])[..., 0]
         return np.concatenate([lp, soc.reshape(x.shape[0], -1, *x.shape[2:])], axis=1)
+
+
+def _cho_solve(low: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Solve ``L Lᵀ x = b`` for lower-triangular ``L`` (N, n, n), b (N, n), by substitution
+    vectorised over N (n <= 6: a few dozen NumPy calls, no per-matrix LAPACK overhead)."""
+    n = b.shape[1]
+    y = np.empty_like(b)
+    for i in range(n):
+        y[:, i] = (b[:, i] - np.einsum("ni,ni->n", low[:, i, :i], y[:, :i])) / low[:, i, i]
+    x = np.empty_like(b)
+    for i in range(n - 1, -1, -1):
+        x[:, i] = (y[:, i] - np.einsum("ni,ni->n", low[:, i + 1 :, i], x[:, i + 1 :])) / low[
+            :, i, i
+        ]
+    return x
 
 
 def _newton_solver(cone: _Cone, gk, sk, lk, rp, rd):
@@ -138,20 +164,25 @@ def _newton_solver(cone: _Cone, gk, sk, lk, rp, rd):
     d, w, winv = cone.scaling(sk, lk)
     lt = cone.apply(d, w, lk, inverse=False)  # scaled point λ̃ = Wλ = W⁻¹s
     gs = cone.apply(d, winv, gk, inverse=True)  # W⁻¹G (N, m, n)
-    # Normal equations through QR of W⁻¹G: error ~ eps κ(W⁻¹G), not eps κ(W⁻¹G)².
-    rinv = np.linalg.inv(np.linalg.qr(gs, mode="r"))
+    # Normal equations (W⁻¹G)ᵀ(W⁻¹G) by Cholesky (QR of W⁻¹G where that fails).
+    hess = np.swapaxes(gs, 1, 2) @ gs
+    try:
+        low = np.linalg.cholesky(hess)
+    except np.linalg.LinAlgError:
+        low = np.swapaxes(np.linalg.qr(gs, mode="r"), 1, 2)  # Rᵀ R = H as well
     wrp = cone.apply(d, winv, rp, inverse=True)
+
+    def hsolve(b: np.ndarray) -> np.ndarray:
+        return _cho_solve(low, b)
 
     def solve(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(Δz, W⁻¹Δs, WΔλ)`` for the scaled complementarity right-hand side ``t``."""
-        rhs = -rd - np.einsum("nmi,nm->ni", gs, wrp + t)
-        dz = np.einsum("nij,nkj,nk->ni", rinv, rinv, rhs)
-        vs = np.einsum("nmi,ni->nm", gs, dz) + wrp + t  # W Δλ
+        dz = hsolve(-rd - _mtv(gs, wrp + t))
+        vs = _mv(gs, dz) + wrp + t  # W Δλ
         # One step of iterative refinement on the dual equation Gᵀ Δλ = -r_d, which
         # rounding in the ill-conditioned W⁻¹ otherwise leaves at ~eps κ(W)².
-        err = np.einsum("nmi,nm->ni", gk, cone.apply(d, winv, vs, inverse=True)) + rd
-        ddz = -np.einsum("nij,nkj,nk->ni", rinv, rinv, err)
-        vs = vs + np.einsum("nmi,ni->nm", gs, ddz)
+        ddz = -hsolve(_mtv(gk, cone.apply(d, winv, vs, inverse=True)) + rd)
+        vs = vs + _mv(gs, ddz)
         return dz + ddz, t - vs, vs
 
     return lt, d, winv, solve
@@ -192,8 +223,8 @@ def solve_socp(
     act = np.arange(nb)
     for it in range(max_iter + 1):
         zk, sk, lk, gk = z[act], s[act], lam[act], G[act]
-        rd = np.einsum("nmi,nm->ni", gk, lk) + c
-        rp = np.einsum("nmi,ni->nm", gk, zk) + sk - h[act]
+        rd = _mtv(gk, lk) + c
+        rp = _mv(gk, zk) + sk - h[act]
         gap = np.sum(sk * lk, axis=1)
         with np.errstate(all="ignore"):  # non-finite iterates get an infinite merit
             merit = np.maximum.reduce(
@@ -228,7 +259,7 @@ def solve_socp(
             step = np.minimum(1.0, 0.99 * step)[:, None]
             z[act] = zk + step * dz
             # Δs from the primal equation itself keeps G z + s - h exact to rounding.
-            s[act] = sk - step * (rp + np.einsum("nmi,ni->nm", gk, dz))
+            s[act] = sk - step * (rp + _mv(gk, dz))
             lam[act] = lk + step * cone.apply(d, winv, vs, inverse=True)
     failed = np.flatnonzero(best > _ACCEPT)
     if failed.size:
