@@ -32,21 +32,21 @@ def _run_list(args: argparse.Namespace) -> int:
 
 
 def write_video(frames: list, out: Path, fps: int) -> Path:
-    """Write ``frames`` (H, W, 3) uint8 to ``out`` (MP4 through imageio's ffmpeg plugin);
-    without ffmpeg (``imageio-ffmpeg`` not installed) a GIF beside it at half the frame
-    rate. Returns the file written."""
+    """Write ``frames`` (H, W, 3) uint8 to ``out`` with imageio's ffmpeg plugin (MP4);
+    without ``imageio-ffmpeg`` installed, a GIF beside it at half the frame rate. Returns
+    the file written."""
+    import importlib.util
+
     import imageio.v2 as imageio
 
-    try:
-        with imageio.get_writer(out, fps=fps, macro_block_size=1) as writer:
+    if importlib.util.find_spec("imageio_ffmpeg") is not None:
+        with imageio.get_writer(out, format="FFMPEG", fps=fps, macro_block_size=1) as writer:
             for frame in frames:
                 writer.append_data(frame)
         return out
-    except (ImportError, ValueError, RuntimeError, OSError):
-        out.unlink(missing_ok=True)
-        gif = out.with_suffix(".gif")
-        imageio.mimsave(gif, frames[::2], duration=2000.0 / fps, loop=0)
-        return gif
+    gif = out.with_suffix(".gif")
+    imageio.mimsave(gif, frames[::2], duration=2000.0 / fps, loop=0)
+    return gif
 
 
 def replay(

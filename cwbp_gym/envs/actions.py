@@ -3,8 +3,6 @@ must fail loudly) and the joint targets it sets."""
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 __all__ = ["joint_targets", "validate_action"]
@@ -22,12 +20,12 @@ def validate_action(action: object, nu: int) -> np.ndarray:
         raise ValueError(f"action must be a ({nu},) array of numbers: {exc}") from None
     if a.shape != (nu,):
         raise ValueError(f"action has shape {a.shape}, expected ({nu},)")
-    if not math.isfinite(a.sum()):  # fast path; a sum can overflow on finite entries
-        bad = np.flatnonzero(~np.isfinite(a))
-        if bad.size:
-            raise ValueError(
-                f"action has non-finite entries at indices {bad.tolist()}: {a[bad].tolist()}"
-            )
+    finite = np.isfinite(a)
+    if not finite.all():
+        bad = np.flatnonzero(~finite)
+        raise ValueError(
+            f"action has non-finite entries at indices {bad.tolist()}: {a[bad].tolist()}"
+        )
     return np.minimum(np.maximum(a, -1.0), 1.0)
 
 

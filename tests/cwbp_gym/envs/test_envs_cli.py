@@ -1,0 +1,38 @@
+"""``cwbp-gym list`` and ``cwbp-gym replay`` (video and tracking-error plot)."""
+
+from __future__ import annotations
+
+import argparse
+
+import pytest
+
+from cwbp_gym import cli_envs
+
+
+def test_list(capsys) -> None:
+    assert cli_envs.main(["list"]) == 0
+    out = capsys.readouterr().out
+    assert "G1ConfinedTrack-ObstructedHole-v0" in out and "cwbp-g1-v1" in out
+
+
+def test_register_adds_subcommands() -> None:
+    parser = argparse.ArgumentParser()
+    cli_envs.register(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(["replay", "--env", "G1ConfinedTrack-Hole-v0", "--plan", "2"])
+    assert args.plan == "2" and args.func is not None
+
+
+def test_replay_writes_video_and_plot(dev_dataset, tmp_path, capsys) -> None:
+    out = tmp_path / "plan.mp4"
+    try:
+        code = cli_envs.main(["replay", "--env", "G1ConfinedTrack-TiltedStairs-v0", "--plan",
+                              "1", "--dataset", str(dev_dataset), "--out", str(out), "--steps",
+                              "4", "--width", "160", "--height", "120"])  # fmt: skip
+    except Exception as exc:  # no OpenGL backend on this machine
+        if "gl" in str(exc).lower() or "render" in str(exc).lower():
+            pytest.skip(f"offscreen rendering unavailable: {exc}")
+        raise
+    assert code == 0
+    video = out if out.exists() else out.with_suffix(".gif")
+    assert video.stat().st_size > 0 and (tmp_path / "plan_tracking.png").stat().st_size > 0
+    assert str(video) in capsys.readouterr().out
