@@ -13,16 +13,17 @@ origins. Equivalently ``α*`` is the gauge of the Minkowski difference ``S_a ⊕
 form (`capsule_proximity`, no iteration, rounding-level accuracy). Every other pair: the
 SOCP of eq. 6 solved by our batched NumPy primal-dual interior-point method (Mehrotra,
 Nesterov-Todd scaling) to a duality gap of 1e-9 on a problem scaled to ``α = O(1)``,
-then polished by Newton steps on the identified active set to a KKT residual of 1e-13
-(relative accuracy ~1e-15; 1e-9 where a degenerate pose rejects the polish).
+then polished by Newton steps on the identified active set to a KKT residual of 1e-12
+(α* to ~1e-13 relative; 1e-9 where a degenerate pose rejects the polish).
 
 **Gradients.** ``∂α*/∂(p_a, ω_a, p_b, ω_b)`` by the envelope theorem on the Lagrangian at
 the primal-dual solution, a wrench of the dual force ``f = ∂α/∂p_b`` about the contact
 point (`Proximity`). ``ω`` is a left (world-frame) rotation vector: ``R ← exp([ω]×) R``.
 
-**Cost** (2-core CI machine, ``benchmarks/bench_dcol.py``): closed form ~0.1-0.3 µs per
-pair with gradients batched over ≥ 1000 pairs, ~20-60 µs for a single call; SOCP pairs
-~50-200 µs per pair batched, ~2-5 ms single.
+**Cost** (2-core CI machine, ``benchmarks/bench_dcol.py``, per pair with gradients, batches
+of 1000): closed form 0.13-0.2 µs for pairs with a sphere and ~0.4 µs capsule-capsule
+(coal's own distance query: ~0.2 µs), 50-200 µs for a single call; SOCP pairs 40-220 µs
+batched and 4-10 ms single (NumPy per-iteration overhead; use batches).
 
 Public API: `proximity`, `proximity_and_gradient`, `proximity_batch`,
 `capsule_proximity` (batched sphere/capsule kernel), `PairSet` and `ProximityCallback`

@@ -19,9 +19,12 @@ their own smallest scaling (five of the nine can be ruled out in advance, see
 * slab: ``α = |d·n| / ρ``, kept if the foot point lies in ``α P`` (only for axes more than
   1e-6 rad from parallel; nearer, the edge cylinders cover the slab to ``O(L² θ² / ρ)``).
 
+When one side of every pair in the batch is a sphere, ``P`` is a segment and ``C`` a capsule
+whose gauge has a two-case closed form (`_segment_gauge`: cylinder side or end cap).
 Pieces are evaluated on scalars (``d·d, d·b_a, d·b_b, b_a·b_b, det[d, b_a, b_b]``), so the
-cost is a few dozen NumPy passes over ``N`` pairs: ~0.1-0.2 µs per pair with gradients for
-``N ≥ 1000`` (see ``benchmarks/bench_dcol.py``). It is exact up to rounding (no iteration,
+cost is a few dozen NumPy passes over ``N`` pairs: with gradients, ~0.15 µs (sphere-sphere),
+~0.2-0.3 µs (sphere-capsule) and ~0.4 µs (capsule-capsule) per pair at ``N = 1000`` on the
+2-core CI machine (``benchmarks/bench_dcol.py``). It is exact up to rounding (no iteration,
 no tolerance). The winning piece gives the foot point ``q ∈ P``, the normal
 ``ν = (d/α - q)/ρ``, the contact point ``x* = p_a + α (u b_a + R_a ν)`` and
 ``f = ∂α/∂p_b = ν / (ν · d/α)`` (see `cwbp_planner.collision.gradients`). ``d = 0``
@@ -215,18 +218,17 @@ def capsule_proximity(
             foot -= u * ba
         else:
             foot += v * bb - u * ba
-        nu = foot / np.sqrt(_dot(foot, foot))
-        depth = _dot(nu, d) * inv  # σ_a(ν) + σ_b(-ν) [m]
-        force = nu / depth
+        # ‖foot‖ = ρ, so ν = foot/ρ and f = ν/(ν·d/α) = foot α/(foot·d).
+        nu = foot / np.sqrt(rho2)
+        force = foot * (alpha / _dot(foot, d))
         any_coincident = bool(coincident.any())
         if any_coincident:
             force = np.where(coincident, 0.0, force)
         # ∂α/∂ω = ∓(x* - p) × f; only the axis part of the lever arm survives (ν ∥ f).
-        zero = np.zeros((3, n))
-        rot_a = zero if sphere_a else -alpha * u * _cross(ba, force)
+        rot_a = np.zeros((3, n)) if sphere_a else -alpha * u * _cross(ba, force)
         if not sphere_b:
             v = -np.clip(db * inv, -hb, hb) if sphere_a else v
-        rot_b = zero if sphere_b else alpha * v * _cross(bb, force)
+        rot_b = np.zeros((3, n)) if sphere_b else alpha * v * _cross(bb, force)
         arm = ra * nu if sphere_a else u * ba + ra * nu  # (x* - p_a) / α
         point = pa.T + alpha * arm
         if any_coincident:

@@ -15,7 +15,9 @@ positively homogeneous of degree 1 in ``d`` and its gradient of degree 0, so
 ``α* = α̂ ‖d‖/κ``, ``x* = p_a + x̂ ‖d‖/κ`` and ``f`` is unchanged. The gradient comes from
 the duals by the envelope theorem: ``f = ∂α/∂p_b = -G_{b,x}ᵀ λ_b`` (averaged with
 ``+G_{a,x}ᵀ λ_a``, equal at the optimum). Solved by `cwbp_planner.collision.socp` to a
-duality gap of 1e-10 on ``α̂`` (relative accuracy ~1e-10 in α*).
+duality gap of 1e-9 on ``α̂``, then polished by `cwbp_planner.collision.polish` to a KKT
+residual of 1e-12 (α* to ~1e-13 relative; where a degenerate pose rejects the polish, the
+IPM's 1e-9). Cost: ~40-350 µs per pair batched (more faces, more rows), ~3-8 ms single.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 Dispatch: sphere/capsule pairs take the exact closed form of
 `cwbp_planner.collision.capsules`; every other pair (ellipsoid, box, polytope involved)
 takes the SOCP of `cwbp_planner.collision.conic`, solved by the batched interior-point
-method and polished by Newton steps (relative accuracy ~1e-15, 1e-9 where a degenerate
+method and polished by Newton steps (relative accuracy ~1e-13, 1e-9 where a degenerate
 pose stops the polish). Gradients come with the value (`Proximity`).
 """
 
