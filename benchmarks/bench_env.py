@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -23,11 +22,9 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from cwbp_gym.envs.devdata import write_dev_dataset  # noqa: E402
-from cwbp_gym.envs.g1_confined_track import G1ConfinedTrackEnv  # noqa: E402
-from cwbp_gym.envs.registration import ENV_IDS  # noqa: E402
+from cwbp_gym.envs.devdata import write_dev_dataset
+from cwbp_gym.envs.g1_confined_track import G1ConfinedTrackEnv
+from cwbp_gym.envs.registration import ENV_IDS
 
 
 def bench(testbed: str, dataset: str, steps: int) -> dict[str, float]:
@@ -60,8 +57,12 @@ def bench(testbed: str, dataset: str, steps: int) -> dict[str, float]:
             mujoco.mj_step(m, d)
         raw_ns += time.perf_counter_ns() - t0
     env.close()
-    return {"env_us": step_ns / steps / 1e3, "raw_us": raw_ns / steps / 1e3,
-            "reset_ms": reset_ns / max(resets, 1) / 1e6, "resets": resets}
+    return {
+        "env_us": step_ns / steps / 1e3,
+        "raw_us": raw_ns / steps / 1e3,
+        "reset_ms": reset_ns / max(resets, 1) / 1e6,
+        "resets": resets,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -75,13 +76,19 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         dataset = args.dataset or str(write_dev_dataset(Path(tmp) / "dev.h5"))
         rows = [(i, bench(t, dataset, args.steps)) for i, t in ENV_IDS.items()]
-    print(f"{'env id':36s} {'env step':>10s} {'raw x4':>10s} {'ratio':>6s} {'steps/s':>8s} "
-          f"{'reset':>8s}")
+    print(
+        f"{'env id':36s} {'env step':>10s} {'raw x4':>10s} {'ratio':>6s} {'steps/s':>8s} "
+        f"{'reset':>8s}"
+    )
     for env_id, r in rows:
-        print(f"{env_id:36s} {r['env_us']:8.1f}us {r['raw_us']:8.1f}us "
-              f"{r['env_us'] / r['raw_us']:6.2f} {1e6 / r['env_us']:8.0f} {r['reset_ms']:6.2f}ms")
-    print("ratio = env step / the same number of raw mj_step substeps from the same states "
-          "(target <= 1.3); reset = mean env.reset()")
+        print(
+            f"{env_id:36s} {r['env_us']:8.1f}us {r['raw_us']:8.1f}us "
+            f"{r['env_us'] / r['raw_us']:6.2f} {1e6 / r['env_us']:8.0f} {r['reset_ms']:6.2f}ms"
+        )
+    print(
+        "ratio = env step / the same number of raw mj_step substeps from the same states "
+        "(target <= 1.3); reset = mean env.reset()"
+    )
     return 0
 
 

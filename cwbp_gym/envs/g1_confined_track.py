@@ -164,8 +164,7 @@ class G1ConfinedTrackEnv(G1TrackBase):
         terms = self._reward_terms(m, a, prev, alive=not terminated)
         info = self._info(unstable)
         info["root_fall"], info["excessive_tilt"] = fall, tilt
-        for name, value in terms.items():
-            info["reward_" + name] = value
+        info.update(terms)
         if self.render_mode == "human":
             self.render()
         return obs, float(sum(terms.values())), terminated, truncated, info
@@ -195,7 +194,7 @@ class G1ConfinedTrackEnv(G1TrackBase):
             ee_err, meas, self._action, self._torques.ravel(),
             obs_terms.obstacle_distance(frames, ix.obstacle_A, ix.obstacle_b, ix.n_faces,
                                         self._range),
-            ref.progress[k], ref.lookahead[k], base[2:n].ravel(), force.ravel() / ix.weight,
+            ref.static[k], base[2:n].ravel(), force.ravel() / ix.weight,
             (base[n + 7 :] * found[:, None]).ravel(), found,
         ], out=buf[: self._n_critic])  # fmt: skip
         buf[self._n_critic :] = buf[: self._n_policy]

@@ -57,11 +57,13 @@ def obstacle_distance(
     """
     if A.shape[0] == 0:
         return np.full(points.shape[0], max_range)
-    s = (points @ A.T - b).reshape(points.shape[0], -1, n_faces)  # (n, n_obstacles, F)
-    inside = np.minimum(np.maximum.reduce(s, axis=2), 0.0)
+    s = points @ A.T
+    s -= b
+    s = s.reshape(points.shape[0], -1, n_faces)  # (n, n_obstacles, F)
+    inside = np.maximum.reduce(s, axis=2)
     np.maximum(s, 0.0, out=s)
-    np.multiply(s, s, out=s)
-    d = np.sqrt(np.add.reduce(s, axis=2)) + inside
+    d = np.sqrt(np.einsum("iof,iof->io", s, s))
+    d += np.minimum(inside, 0.0, out=inside)
     d = np.minimum.reduce(d, axis=1)
     return np.minimum(np.maximum(d, -max_range, out=d), max_range, out=d)
 

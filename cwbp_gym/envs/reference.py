@@ -57,6 +57,7 @@ class Reference:
     points: np.ndarray  # (N+1, 2 + 6 L, 3) [m] base position, CoM, then ee_window (world)
     rot2: np.ndarray  # (N+1, 2, 3) first two columns of ``rot``, as rows
     joints: np.ndarray  # (N+1, 2 nu) joint positions [rad] then velocities [rad/s]
+    static: np.ndarray  # (N+1, 2 + L * 28) progress then lookahead (state-independent terms)
 
 
 def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
@@ -169,4 +170,5 @@ def build_reference(
         points=np.concatenate([qpos[:, None, 0:3], com[:, None], window], axis=1),
         rot2=np.ascontiguousarray(np.swapaxes(rot[:, :, :2], 1, 2)),
         joints=np.concatenate([qpos[:, 7:], qvel[:, 6 : 6 + nu]], axis=1),
+        static=np.concatenate([progress, look.reshape(n + 1, -1)], axis=1),
     )

@@ -91,22 +91,23 @@ def reward_terms(
     previous_action: np.ndarray,
     alive: bool,
 ) -> dict[str, float]:
-    """The weighted terms of Table II. ``*_sq`` are mean squared errors (joints [rad²], CoM
-    and end effectors [m²], forces [N²]; None where the plan has no forces: the term is 0)."""
+    """The weighted terms of Table II keyed ``reward_<name>`` (as in ``info``). ``*_sq`` are
+    mean squared errors (joints [rad²], CoM and end effectors [m²], forces [N²]; None where
+    the plan has no forces: the term is 0)."""
     return {
-        "joint_pos": cfg.joint_pos_weight * gaussian(joint_sq, cfg.joint_pos_sigma),
-        "com_pos": cfg.com_weight * gaussian(com_sq, cfg.com_sigma),
-        "ee_pos": cfg.ee_weight * gaussian(ee_sq, cfg.ee_sigma),
-        "foot_force": 0.0
+        "reward_joint_pos": cfg.joint_pos_weight * gaussian(joint_sq, cfg.joint_pos_sigma),
+        "reward_com_pos": cfg.com_weight * gaussian(com_sq, cfg.com_sigma),
+        "reward_ee_pos": cfg.ee_weight * gaussian(ee_sq, cfg.ee_sigma),
+        "reward_foot_force": 0.0
         if foot_force_sq is None
         else cfg.contact_force_weight * gaussian(foot_force_sq, cfg.foot_force_sigma),
-        "hand_force": 0.0
+        "reward_hand_force": 0.0
         if hand_force_sq is None
         else cfg.contact_force_weight * gaussian(hand_force_sq, cfg.hand_force_sigma),
-        "friction_cone": cfg.friction_cone_weight * cone,
-        "hip_contact": cfg.hip_contact_weight * hip_ema,
-        "pelvis_contact": cfg.pelvis_contact_weight * pelvis_ema,
-        "action": cfg.action_weight * action_l2(action),
-        "action_rate": cfg.action_rate_weight * action_rate_l2(action, previous_action),
-        "alive": cfg.alive_weight * float(alive),
+        "reward_friction_cone": cfg.friction_cone_weight * cone,
+        "reward_hip_contact": cfg.hip_contact_weight * hip_ema,
+        "reward_pelvis_contact": cfg.pelvis_contact_weight * pelvis_ema,
+        "reward_action": cfg.action_weight * action_l2(action),
+        "reward_action_rate": cfg.action_rate_weight * action_rate_l2(action, previous_action),
+        "reward_alive": cfg.alive_weight * float(alive),
     }
