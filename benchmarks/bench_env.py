@@ -1,11 +1,11 @@
 """Cost of a `G1ConfinedTrack-*` env step against raw `mujoco.mj_step`, on one core.
 
 For each testbed: run the env (domain randomisation on, zero residual, auto-reset) for
-``--steps`` policy steps, recording the physics state before every step; then replay
-those states in the same process, timing only ``decimation`` raw `mujoco.mj_step` calls
-of the same model from each. Both see the same contacts, so the ratio is the env's own
-overhead (action check, pushes, observation, reward, termination, info). Resets are
-timed apart. Target: ratio <= 1.3.
+``--steps`` policy steps; after every step, time ``decimation`` raw `mujoco.mj_step` calls
+of the same model from the state that step started in, with the same controls and applied
+forces, on a second `MjData`. Both see the same contacts and the same machine load, so the
+ratio is the env's own overhead (action check, pushes, observation, reward, termination,
+info). Resets are timed apart. Target: ratio <= 1.3.
 
 ``python benchmarks/bench_env.py [--steps 3000] [--dataset dev.h5]`` (without
 ``--dataset`` a development dataset of standing plans is written to a temp folder).
@@ -30,32 +30,31 @@ from cwbp_gym.envs.registration import ENV_IDS
 def bench(testbed: str, dataset: str, steps: int) -> dict[str, float]:
     env = G1ConfinedTrackEnv(testbed, dataset=dataset)
     m, d = env.model, env.data
+    pre, raw = mujoco.MjData(m), mujoco.MjData(m)
     action = np.zeros(env.action_space.shape, dtype=np.float32)
     env.reset(seed=0)
     for _ in range(200):  # warm-up: caches, references
         if any(env.step(action)[2:4]):
             env.reset()
-    states, step_ns, reset_ns, resets = [], 0, 0, 0
+    step_ns, raw_ns, reset_ns, resets = 0, 0, 0, 0
     env.reset(seed=1)
     for _ in range(steps):
-        pre = (d.qpos.copy(), d.qvel.copy(), d.qacc_warmstart.copy(), d.time)
+        mujoco.mj_copyData(pre, m, d)
         t0 = time.perf_counter_ns()
         _, _, term, trunc, _ = env.step(action)
         step_ns += time.perf_counter_ns() - t0
-        states.append((*pre, d.ctrl.copy(), d.xfrc_applied.copy()))  # as used in the step
+        # the same substeps, raw, right after (paired in time against load changes)
+        mujoco.mj_copyData(raw, m, pre)
+        raw.ctrl[:], raw.xfrc_applied[:] = d.ctrl, d.xfrc_applied
+        t0 = time.perf_counter_ns()
+        for _ in range(env.config.sim.decimation):
+            mujoco.mj_step(m, raw)
+        raw_ns += time.perf_counter_ns() - t0
         if term or trunc:
             t0 = time.perf_counter_ns()
             env.reset()
             reset_ns += time.perf_counter_ns() - t0
             resets += 1
-    raw_ns = 0
-    for qpos, qvel, warm, t, ctrl, xfrc in states:
-        d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = qpos, qvel, warm, t
-        d.ctrl[:], d.xfrc_applied[:] = ctrl, xfrc
-        t0 = time.perf_counter_ns()
-        for _ in range(env.config.sim.decimation):
-            mujoco.mj_step(m, d)
-        raw_ns += time.perf_counter_ns() - t0
     env.close()
     return {
         "env_us": step_ns / steps / 1e3,

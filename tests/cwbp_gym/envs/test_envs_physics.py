@@ -75,7 +75,8 @@ def test_guide_exhaustion_truncates(make_env) -> None:
 
 
 @pytest.mark.parametrize("env_id", IDS)
-def test_instability_is_reported_not_hidden(make_env, env_id: str) -> None:
+def test_instability_is_reported_not_hidden(make_env, env_id: str, monkeypatch, tmp_path) -> None:
+    monkeypatch.chdir(tmp_path)  # MuJoCo appends its warnings to ./MUJOCO_LOG.TXT
     env = make_env(env_id, dr=False).unwrapped
     env.reset(seed=0)
     env.data.qvel[10] = np.inf  # MuJoCo would warn and silently reset to qpos0
