@@ -77,6 +77,7 @@ def _add_render_testbed(sub: argparse._SubParsersAction) -> None:
 #: Subcommand registrars, in the order `--help` lists them.
 SUBCOMMANDS: list[Registrar] = [_add_testbeds, _add_render_testbed]
 SUBCOMMANDS.append(__import__("cwbp_gym.cli_envs", fromlist=["register"]).register)
+SUBCOMMANDS.append(__import__("cwbp_gym.cli_evaluate", fromlist=["register"]).register)
 
 
 def build_parser() -> argparse.ArgumentParser:

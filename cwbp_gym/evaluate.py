@@ -1,0 +1,264 @@
+"""Closed-loop evaluation of a residual tracking policy on a `G1ConfinedTrack-*` env
+(paper §V-D: traversal success under domain randomisation and pushes).
+
+Each episode starts at step 0 of a plan (with spawn randomisation: the plan closest to a
+random spawn, as in training; without: the plans in turn) and runs until the plan ends or
+an episode termination. **Traversal success** of an episode: (1) it reaches the plan's
+last step, in the plan's final contact phase, without any termination (root fall,
+excessive tilt, simulation instability), and (2) at that last step the base position
+error is at most `SuccessCriterion.max_base_error` (0.15 m) and the mean error of the
+hands, knees and feet (base-relative) at most `SuccessCriterion.max_frame_error`
+(0.10 m). Tracking errors come from the noise-free critic observation: base position
+[m], CoM [m], joint RMS [rad] and the mean of the six tracked frames [m], averaged over
+each episode's steps, then over episodes.
+
+>>> report = evaluate("G1ConfinedTrack-Hole-v0", "zero", episodes=10, dataset="dev.h5")
+>>> report["traversal_rate"], report["falls"]
+
+``policy``: ``"zero"`` (zero residual: pure plan replay under the PD), an SB3 ``.zip``, an
+rsl-rl checkpoint ``.pt`` (or its TorchScript export), or a callable ``obs -> action``
+on the flat policy observation. Videos are GIFs when ``imageio-ffmpeg`` is not installed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cwbp_gym.errors import CwbpError
+
+__all__ = ["CheckpointError", "SuccessCriterion", "evaluate", "load_policy"]
+
+Policy = Callable[[np.ndarray], np.ndarray]  # (n_policy,) float32 -> (nu,) residual
+ERRORS = ("base_position", "com", "joint_rms", "frames")  # units: m, m, rad, m
+
+
+class CheckpointError(CwbpError):
+    """A policy checkpoint is unreadable or does not fit the env (observation/action size)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class SuccessCriterion:
+    """Final tracking tolerances of a traversal (ours: the paper states none). The base
+    tolerance covers the spawn offset (≤ 0.07 m) the robot keeps from its plan."""
+
+    max_base_error: float = 0.15  # [m] base position error at the plan's last step
+    max_frame_error: float = 0.10  # [m] mean hand/knee/foot error (base frame) there
+
+
+def _check_sizes(kind: str, path: Path, obs: int, act: int, env_obs: int, env_act: int) -> None:
+    if obs != env_obs:
+        raise CheckpointError(
+            f"{kind} checkpoint {path} expects a policy observation of size {obs}, but the env's "
+            f"policy observation has size {env_obs}: it was trained on another env version or "
+            "observation config"
+        )
+    if act != env_act:
+        msg = f"{kind} checkpoint {path} outputs {act} actions, the env takes {env_act}"
+        raise CheckpointError(msg)
+
+
+def _rsl_rl_actor(path: Path, state: dict, env_obs: int, env_act: int) -> Policy:
+    import torch
+    from rsl_rl.modules import MLP, EmpiricalNormalization
+
+    sd = state["actor_state_dict"]
+    weights = [k for k in sd if k.startswith("mlp.") and k.endswith(".weight")]
+    weights.sort(key=lambda k: int(k.split(".")[1]))
+    dims = [int(sd[k].shape[1]) for k in weights] + [int(sd[weights[-1]].shape[0])]
+    _check_sizes("rsl-rl", path, dims[0], dims[-1], env_obs, env_act)
+    cfg_file = path.parent / "train_config.json"  # written by examples/train_rsl_rl.py
+    cfg = json.loads(cfg_file.read_text())["actor"] if cfg_file.exists() else {}
+    mlp = MLP(dims[0], dims[-1], dims[1:-1], cfg.get("activation", "elu"))
+    mlp.load_state_dict({k[4:]: v for k, v in sd.items() if k.startswith("mlp.")})
+    norm: torch.nn.Module = torch.nn.Identity()
+    if "obs_normalizer._mean" in sd:
+        norm = EmpiricalNormalization(dims[0])
+        norm.load_state_dict({k[15:]: v for k, v in sd.items() if k.startswith("obs_normalizer.")})
+    net = torch.nn.Sequential(norm, mlp).eval()
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        with torch.inference_mode():
+            return net(torch.as_tensor(obs, dtype=torch.float32)[None])[0].numpy()
+
+    return act
+
+
+def load_policy(policy: str | os.PathLike[str] | Policy, env_obs: int, env_act: int) -> Policy:
+    """A callable ``obs -> action`` from ``"zero"``, an SB3 ``.zip``, an rsl-rl ``.pt``
+    (runner checkpoint or TorchScript export) or a callable. Raises `CheckpointError` when
+    the checkpoint's observation or action size differs from the env's."""
+    if callable(policy):
+        return policy
+    if str(policy) == "zero":
+        zero = np.zeros(env_act, dtype=np.float32)
+        return lambda obs: zero
+    path = Path(policy)
+    if not path.is_file():
+        raise CheckpointError(f"policy {str(policy)!r} is neither 'zero' nor a checkpoint file")
+    if path.suffix == ".zip":
+        from stable_baselines3 import PPO
+
+        model = PPO.load(path, device="cpu")
+        _check_sizes("SB3", path, int(np.prod(model.observation_space.shape)),
+                     int(np.prod(model.action_space.shape)), env_obs, env_act)  # fmt: skip
+        return lambda obs: model.predict(obs, deterministic=True)[0]
+    if path.suffix == ".pt":
+        import torch
+
+        state = torch.load(path, map_location="cpu", weights_only=False)
+        if isinstance(state, torch.jit.ScriptModule):  # rsl-rl's export_policy_to_jit
+            net = state.eval()
+            w = next(p for p in net.parameters() if p.ndim == 2)
+            _check_sizes("TorchScript", path, int(w.shape[1]), env_act, env_obs, env_act)
+            return lambda obs: net(torch.as_tensor(obs[None], dtype=torch.float32))[0].numpy()
+        if not isinstance(state, dict) or "actor_state_dict" not in state:
+            raise CheckpointError(f"{path} is not an rsl-rl checkpoint (no 'actor_state_dict')")
+        return _rsl_rl_actor(path, state, env_obs, env_act)
+    raise CheckpointError(f"unknown checkpoint type {path.suffix!r} ({path}): expected .zip or .pt")
+
+
+def _make_config(dr: bool, pushes: bool | None, config: Any) -> Any:
+    from cwbp_gym.envs.config import BasePushConfig, HandPushConfig, make_config
+
+    cfg = make_config(config, dr=dr)
+    if pushes is None or pushes == dr:
+        return cfg
+    rand = dataclasses.replace(
+        cfg.randomisation,
+        base_push=BasePushConfig() if pushes else None,
+        hand_push=HandPushConfig() if pushes else None,
+    )
+    return dataclasses.replace(cfg, randomisation=rand)
+
+
+def _errors(c: np.ndarray, s: dict[str, slice]) -> np.ndarray:
+    """(4,) tracking errors of one critic observation, in `ERRORS` order."""
+    return np.array([
+        float(np.linalg.norm(c[s["base_pos_error"]])),
+        float(np.linalg.norm(c[s["com_error"]])),
+        float(np.sqrt(np.mean(c[s["joint_pos_error"]] ** 2))),
+        float(np.linalg.norm(c[s["ee_pos_error"]].reshape(-1, 3), axis=1).mean()),
+    ])  # fmt: skip
+
+
+def evaluate(
+    env_id: str,
+    policy: str | os.PathLike[str] | Policy = "zero",
+    *,
+    episodes: int = 10,
+    dr: bool = True,
+    pushes: bool | None = None,
+    dataset: Any = None,
+    sequence: str | None = None,
+    config: Any = None,
+    criterion: SuccessCriterion = SuccessCriterion(),  # frozen
+    out_dir: str | os.PathLike[str] | None = None,
+    videos: int = 0,
+    video_size: tuple[int, int] = (400, 300),
+    seed: int = 0,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Run ``episodes`` episodes of ``policy`` and return the report (see the module doc).
+
+    ``dr`` switches Table I randomisation, ``pushes`` the base and hand pushes (None:
+    as ``dr``). With ``out_dir``, ``report.json`` and the first ``videos`` episodes'
+    videos (``episode_000.gif``, or .mp4 with imageio-ffmpeg) are written there."""
+    import gymnasium as gym
+    from tqdm import tqdm
+
+    import cwbp_gym  # noqa: F401  (registers the ids)
+    from cwbp_gym.cli_envs import write_video
+
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    out = Path(out_dir) if out_dir is not None else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    cfg = _make_config(dr, pushes, config)
+    kw = {"render_mode": "rgb_array", "width": video_size[0], "height": video_size[1]}
+    env = gym.make(env_id, dataset=dataset, sequence=sequence, config=cfg,
+                   **(kw if videos and out is not None else {}))  # fmt: skip
+    base = env.unwrapped
+    n_obs, n_act = env.observation_space["policy"].shape[0], env.action_space.shape[0]
+    act = load_policy(policy, n_obs, n_act)
+    s, spawn = base.observation_structure["critic"], cfg.randomisation.spawn
+    rows, video_files, t0 = [], [], time.perf_counter()
+    bar = tqdm(range(episodes), desc=f"evaluate {env_id}", unit="ep", disable=not progress)
+    for i in bar:
+        options = {"step": 0} if spawn else {"plan": i % len(base.plans), "step": 0}
+        obs, info = env.reset(seed=seed + i, options=options)
+        ref = base.reference(info["plan_index"])
+        record = out is not None and i < videos
+        frames = [env.render()] if record else []
+        errs, ret, term = [], 0.0, False
+        while True:
+            obs, r, term, trunc, info = env.step(np.asarray(act(obs["policy"]), dtype=np.float32))
+            ret += r
+            errs.append(_errors(obs["critic"], s))
+            if record and info["step"] % 2 == 0:
+                frames.append(env.render())
+            if term or trunc:
+                break
+        errs_a, plan = np.array(errs), base.plans[info["plan_index"]]
+        reached = not term and info["step"] == ref.n_steps and info["phase"] == int(ref.phase[-1])
+        ok = reached and errs_a[-1, 0] <= criterion.max_base_error
+        ok = bool(ok and errs_a[-1, 3] <= criterion.max_frame_error)
+        end = ("sim_unstable" if info["sim_unstable"] else "root_fall" if info["root_fall"]
+               else "excessive_tilt" if info["excessive_tilt"] else "plan_end" if reached
+               else "truncated")  # fmt: skip
+        rows.append({
+            "episode": i, "plan": info["plan"], "plan_index": info["plan_index"],
+            "sequence": plan.sequence, "knee_style": plan.knee_style, "success": ok, "end": end,
+            "steps": info["step"], "time": info["time"], "plan_duration": ref.n_steps * base.dt,
+            "return": ret, "mean_error": dict(zip(ERRORS, errs_a.mean(0).tolist(), strict=True)),
+            "final_error": dict(zip(ERRORS, errs_a[-1].tolist(), strict=True)),
+        })  # fmt: skip
+        if record:
+            video = write_video(frames, out / f"episode_{i:03d}.mp4", fps=round(0.5 / base.dt))
+            video_files.append(str(video))
+        bar.set_postfix(success=sum(r["success"] for r in rows), falls=_falls(rows))
+    env.close()
+    report = _report(env_id, policy, rows, dr=dr, pushes=dr if pushes is None else pushes,
+                     dataset=base.dataset.source, criterion=criterion, seed=seed)  # fmt: skip
+    report.update(videos=video_files, wall_s=time.perf_counter() - t0)
+    if out is not None:
+        report["report_path"] = str(out / "report.json")
+        (out / "report.json").write_text(json.dumps(report, indent=2, default=str) + "\n")
+    return report
+
+
+def _falls(rows: list[dict[str, Any]]) -> int:
+    return sum(r["end"] in ("root_fall", "excessive_tilt") for r in rows)
+
+
+def _mean(rows: list[dict[str, Any]], group: str, key: str) -> float:
+    return float(np.mean([r[group][key] for r in rows]))
+
+
+def _report(env_id: str, policy: Any, rows: list[dict], **settings: Any) -> dict[str, Any]:
+    n, ends = len(rows), [r["end"] for r in rows]
+    crit = settings.pop("criterion")
+    name = "zero" if str(policy) == "zero" else getattr(policy, "__name__", str(policy))
+    return {
+        "env_id": env_id, "policy": name, "episodes": n, **settings,
+        "success_criterion": dataclasses.asdict(crit),
+        "traversal_rate": sum(r["success"] for r in rows) / n,
+        "successes": sum(r["success"] for r in rows),
+        "falls": _falls(rows), "fall_rate": _falls(rows) / n,
+        "ends": {e: ends.count(e) for e in sorted(set(ends))},
+        "mean_tracking_error": {k: _mean(rows, "mean_error", k) for k in ERRORS},
+        "final_tracking_error": {k: _mean(rows, "final_error", k) for k in ERRORS},
+        "error_units": {"base_position": "m", "com": "m", "joint_rms": "rad", "frames": "m"},
+        "mean_return": float(np.mean([r["return"] for r in rows])),
+        "mean_episode_time": float(np.mean([r["time"] for r in rows])),
+        "per_episode": rows,
+    }  # fmt: skip
