@@ -26,6 +26,8 @@ import dataclasses
 import json
 import os
 import time
+import warnings
+import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -83,13 +85,25 @@ def _rsl_rl_actor(path: Path, state: dict, env_obs: int, env_act: int) -> Policy
     if "obs_normalizer._mean" in sd:
         norm = EmpiricalNormalization(dims[0])
         norm.load_state_dict({k[15:]: v for k, v in sd.items() if k.startswith("obs_normalizer.")})
-    net = torch.nn.Sequential(norm, mlp).eval()
+    return _torch_policy(torch.nn.Sequential(norm, mlp).eval())
+
+
+def _torch_policy(net: Any) -> Policy:
+    import torch
 
     def act(obs: np.ndarray) -> np.ndarray:
         with torch.inference_mode():
             return net(torch.as_tensor(obs, dtype=torch.float32)[None])[0].numpy()
 
     return act
+
+
+def _is_torchscript(path: Path) -> bool:
+    """TorchScript archives are zips with a ``code/`` folder; `torch.save` files have none."""
+    if not zipfile.is_zipfile(path):
+        return False
+    with zipfile.ZipFile(path) as z:
+        return any("/code/" in n for n in z.namelist())
 
 
 def load_policy(policy: str | os.PathLike[str] | Policy, env_obs: int, env_act: int) -> Policy:
@@ -114,12 +128,14 @@ def load_policy(policy: str | os.PathLike[str] | Policy, env_obs: int, env_act: 
     if path.suffix == ".pt":
         import torch
 
-        state = torch.load(path, map_location="cpu", weights_only=False)
-        if isinstance(state, torch.jit.ScriptModule):  # rsl-rl's export_policy_to_jit
-            net = state.eval()
+        if _is_torchscript(path):  # rsl-rl's export_policy_to_jit
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", DeprecationWarning)  # torch.jit in torch 2.13
+                net = torch.jit.load(str(path), map_location="cpu").eval()
             w = next(p for p in net.parameters() if p.ndim == 2)
             _check_sizes("TorchScript", path, int(w.shape[1]), env_act, env_obs, env_act)
-            return lambda obs: net(torch.as_tensor(obs[None], dtype=torch.float32))[0].numpy()
+            return _torch_policy(net)
+        state = torch.load(path, map_location="cpu", weights_only=False)
         if not isinstance(state, dict) or "actor_state_dict" not in state:
             raise CheckpointError(f"{path} is not an rsl-rl checkpoint (no 'actor_state_dict')")
         return _rsl_rl_actor(path, state, env_obs, env_act)
