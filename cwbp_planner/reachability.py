@@ -3,9 +3,9 @@
 For each frame (feet, knees, palms) the set ``{p_frame − p_torso}`` over joint
 configurations within limits is sampled with Pinocchio forward kinematics (torso frame
 upright and yawed to the heading, so the set is expressed in world axes), and the sample
-cloud is bounded by `REACH_FACETS` support planes of near-uniform directions, ``H d ≤ h``: the Stage-1
-constraint is ``H (p_frame − p_torso) ≤ h``. This polytope contains the convex hull of the
-samples: an outer approximation of the (non-convex) reachable workspace, as in Stage 1.
+cloud is bounded by `REACH_FACETS` support planes of near-uniform directions, ``H d ≤ h``:
+the Stage-1 constraint is ``H (p_frame − p_torso) ≤ h``. This polytope contains the convex
+hull of the samples: an outer approximation of the (non-convex) reachable workspace, as in Stage 1.
 
 Sets are cached on disk (``$CWBP_CACHE_DIR`` or ``~/.cache/cwbp``), keyed by the robot
 model hash, the joint-limit overrides and the sampling settings.
@@ -29,8 +29,13 @@ REACH_FACETS = 20
 
 #: Frames with a reachable set (the torso is the reference).
 REACH_FRAMES: tuple[str, ...] = (
-    "left_foot", "right_foot", "left_knee", "right_knee", "left_palm", "right_palm",
-)  # fmt: skip
+    "left_foot",
+    "right_foot",
+    "left_knee",
+    "right_knee",
+    "left_palm",
+    "right_palm",
+)
 
 
 @dataclass(frozen=True)
@@ -76,7 +81,7 @@ def compute_reachable_sets(
 ) -> dict[str, ReachableSet]:
     """Sample ``samples`` configurations with joints uniform in their limits shrunk about
     the centre by ``shrink`` (keeps away from singular, fully stretched limbs); bound the
-    samples by ``facets`` support planes of near-uniform directions."""  # fmt: skip
+    samples by ``facets`` support planes of near-uniform directions."""
     from cwbp_gym.robot.pinocchio_model import build_pinocchio_model
 
     model = build_pinocchio_model()

@@ -1,29 +1,33 @@
-"""Free-space regions for Stage 1: padding by link radii, the region graph, and the search
-that picks each frame's region sequence in a phase (paper §IV-A).
+"""Free-space regions for Stages 1-2: padding by link radii (paper §IV-A), Chebyshev centres
+and projection; the region search is in `cwbp_planner.grid`.
 
-A frame's region path in a phase is the shortest chain of pairwise-overlapping regions
-(its group's, padded) from its start to its end position, scored by the straight-line
-length through a waypoint in each overlap (the overlap's Chebyshev centre). Phase time is
-split over the path's regions in proportion to the length inside each.
+**Padding.** A frame carries a ball of radius ``FRAME_PADDING[frame]``; a region face is
+moved inwards by that radius when an obstacle (or the floor, or the outside of the domain)
+lies within the radius beyond it: the LP test of `_face_blocked`. Faces that cut through
+free space (between two overlapping regions) stay where they are, and so do faces that
+carry one of the frame's contact surfaces (the frame touches them by design).
 """
 
 from __future__ import annotations
 
-import heapq
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linprog
+from scipy.optimize import linprog, minimize
 
-from cwbp_gym.errors import PlanInfeasible
 from cwbp_gym.registry import FreeRegion, Testbed
 
-#: Padding [m] of non-contact region faces per planning frame (the Stage-2 proxy radii,
+#: Padding [m] of blocked region faces per planning frame (the Stage-2 proxy radii,
 #: trimmed for the feet whose sole frame sits at the bottom of the foot).
 FRAME_PADDING: dict[str, float] = {
-    "torso": 0.12, "left_palm": 0.05, "right_palm": 0.05,
-    "left_knee": 0.06, "right_knee": 0.06, "left_foot": 0.03, "right_foot": 0.03,
-}  # fmt: skip
+    "torso": 0.12,
+    "left_palm": 0.05,
+    "right_palm": 0.05,
+    "left_knee": 0.06,
+    "right_knee": 0.06,
+    "left_foot": 0.03,
+    "right_foot": 0.03,
+}
 
 
 @dataclass(frozen=True)
@@ -38,88 +42,152 @@ class Polytope:
         return bool(np.all(self.A @ x <= self.b + tol))
 
     def violation(self, x: np.ndarray) -> float:
+        """Largest ``A x − b`` [m], clipped at 0."""
         return float(max(0.0, (self.A @ x - self.b).max()))
 
 
-def pad_region(
-    region: FreeRegion, radius: float, contact_planes: list[tuple[np.ndarray, float]]
-) -> Polytope:
-    """Shrink ``region`` by ``radius`` except on faces that carry one of the frame's contact
-    surfaces (``contact_planes``: (outward normal n, offset c) with n·x = c on the surface)."""  # fmt: skip
+Blocker = tuple[np.ndarray, np.ndarray, np.ndarray | None]  # A, b, vertices (None: unbounded)
+_BLOCKED: dict[tuple, np.ndarray] = {}  # (testbed, hash, region, radius) -> faces
+
+
+def _blockers(testbed: Testbed) -> list[Blocker]:
+    """Obstacles, the floor ``z ≤ 0`` and the six half-spaces outside the domain box."""
+    lo, hi = (np.asarray(v, float) for v in testbed.domain)
+    out: list[Blocker] = [
+        (np.asarray(o.A, float), np.asarray(o.b, float), np.asarray(o.vertices))
+        for o in testbed.obstacles
+    ]
+    out.append((np.array([[0.0, 0.0, 1.0]]), np.array([0.0]), None))
+    for k in range(3):
+        e = np.eye(3)[k]
+        out += [(e[None], np.array([lo[k]]), None), (-e[None], np.array([-hi[k]]), None)]
+    return out
+
+
+def _face_blocked(
+    A: np.ndarray, b: np.ndarray, k: int, r: float, blockers: list[Blocker], box: np.ndarray
+) -> bool:
+    """Whether a blocker overlaps (depth > 1 µm) the slab of depth ``r`` beyond face ``k``
+    of ``A x ≤ b``, the other faces relaxed by ``r``; ``box`` (2, 3) bounds the region."""
+    for Ao, bo, verts in blockers:
+        if verts is not None and (
+            np.any(verts.min(0) > box[1] + r) or np.any(verts.max(0) < box[0] - r)
+        ):
+            continue  # bounding boxes apart
+        if (
+            verts is None
+            and np.sum(np.minimum(Ao[0] * (box[0] - r), Ao[0] * (box[1] + r))) >= bo[0]
+        ):
+            continue  # the half-space misses the box
+        rows = np.vstack([np.delete(A, k, 0), A[k][None], -A[k][None], Ao])
+        n_o = np.linalg.norm(Ao, axis=1)
+        rhs = np.concatenate([np.delete(b, k) + r, [b[k] + r, -b[k]], bo])
+        depth = np.concatenate([np.zeros(len(A) + 1), n_o])  # maximise depth t in Ao
+        res = linprog(
+            c=[0, 0, 0, -1.0],
+            A_ub=np.column_stack([rows, depth]),
+            b_ub=rhs,
+            bounds=[(None, None)] * 3 + [(None, 1.0)],
+            method="highs",
+        )
+        if res.status == 0 and -res.fun > 1e-6:
+            return True
+    return False
+
+
+def _normalised(region: FreeRegion) -> tuple[np.ndarray, np.ndarray]:
     A = np.asarray(region.A, float)
     norms = np.linalg.norm(A, axis=1)
-    A, b = A / norms[:, None], np.asarray(region.b, float) / norms
+    return A / norms[:, None], np.asarray(region.b, float) / norms
+
+
+def blocked_faces(region: FreeRegion, radius: float, blockers: list[Blocker]) -> np.ndarray:
+    """Which faces (k,) of ``region`` a ball of ``radius`` [m] beyond them would hit."""
+    A, b = _normalised(region)
+    verts = np.asarray(region.vertices, float)
+    box = (
+        np.stack([verts.min(0), verts.max(0)])
+        if len(verts)
+        else np.array([[-np.inf] * 3, [np.inf] * 3])
+    )
+    return np.array([_face_blocked(A, b, k, radius, blockers, box) for k in range(len(b))])
+
+
+def pad_region(
+    region: FreeRegion,
+    radius: float,
+    contact_planes: list[tuple[np.ndarray, float]],
+    blocked: np.ndarray | None = None,
+) -> Polytope:
+    """Shrink ``region`` by ``radius`` [m] on its ``blocked`` faces (all if None) except
+    those carrying a contact surface (``contact_planes``: outward normal n and offset c,
+    n·x = c on the surface)."""
+    A, b = _normalised(region)
     pad = np.full(len(b), radius)
+    if blocked is not None:
+        pad[~blocked] = 0.0
     for n, c in contact_planes:
-        same = (A @ n > 1 - 1e-9) & (np.abs(b - c) < 1e-6)
-        pad[same] = 0.0
+        pad[(A @ n > 1 - 1e-9) & (np.abs(b - c) < 1e-6)] = 0.0
     return Polytope(region.name, A, b - pad)
 
 
-def chebyshev_centre(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, float] | None:
-    """Centre and radius of the largest ball in ``A x ≤ b`` (None if empty)."""
-    norms = np.linalg.norm(A, axis=1)
-    res = linprog(c=[0, 0, 0, -1.0], A_ub=np.column_stack([A, norms]), b_ub=b,
-                  bounds=[(None, None)] * 3 + [(0, None)], method="highs")  # fmt: skip
-    if res.status != 0:
-        return None
-    return res.x[:3], float(res.x[3])
-
-
-def _overlap(p: Polytope, q: Polytope) -> np.ndarray | None:
-    c = chebyshev_centre(np.vstack([p.A, q.A]), np.concatenate([p.b, q.b]))
-    return None if c is None or c[1] < 1e-4 else c[0]
-
-
-def _closest(polys: list[Polytope], x: np.ndarray) -> int:
-    return int(np.argmin([p.violation(x) for p in polys]))
-
-
-def region_path(
-    polys: list[Polytope], start: np.ndarray, end: np.ndarray
-) -> tuple[list[int], list[float], list[np.ndarray]]:
-    """The region chain from ``start`` to ``end``: region indices, the path length [m] in
-    each, and the polyline (start, overlap waypoints, end). Dijkstra over region overlaps,
-    waypoints at the overlaps' Chebyshev centres."""  # fmt: skip
-    start, end = np.asarray(start, float), np.asarray(end, float)
-    i0, i1 = _closest(polys, start), _closest(polys, end)
-    if i0 == i1:
-        return [i0], [float(np.linalg.norm(end - start))], [start, end]
-    waypoint = {}
-    for i in range(len(polys)):
-        for j in range(i + 1, len(polys)):
-            w = _overlap(polys[i], polys[j])
-            if w is not None:
-                waypoint[i, j] = waypoint[j, i] = w
-    # State: (region, entry point); edge cost: distance from entry point to the next overlap.
-    best = {i0: 0.0}
-    heap = [(0.0, i0, tuple(start), (i0,))]
-    while heap:
-        cost, i, entry, path = heapq.heappop(heap)
-        if i == i1:
-            pts = [np.asarray(start)] + [
-                waypoint[a, b] for a, b in zip(path, path[1:], strict=False)
-            ]
-            pts.append(np.asarray(end))
-            lengths = [float(np.linalg.norm(b - a)) for a, b in zip(pts, pts[1:], strict=False)]
-            return list(path), lengths, pts
-        for (a, j), w in waypoint.items():
-            if a != i or j in path:
-                continue
-            c = cost + float(np.linalg.norm(w - np.asarray(entry)))
-            if c < best.get(j, np.inf):
-                best[j] = c
-                heapq.heappush(heap, (c, j, tuple(w), (*path, j)))
-    raise PlanInfeasible(
-        f"no chain of free regions joins {np.round(start, 3)} to {np.round(end, 3)} "
-        f"(regions {[p.name for p in polys]})", stage="stage1")  # fmt: skip
-
-
 def frame_polytopes(testbed: Testbed, frame: str, contact_surfaces: list[str]) -> list[Polytope]:
-    """The padded free regions ``frame`` may use in ``testbed``."""
+    """The padded free regions ``frame`` may use in ``testbed`` (blocked faces cached per
+    testbed definition and radius)."""
     planes = []
     for name in contact_surfaces:
         s = testbed.surfaces[name]
         n = -np.asarray(s.normal, float)  # outward normal of the region face = into obstacle
         planes.append((n, float(n @ s.vertices[0])))
-    return [pad_region(r, FRAME_PADDING[frame], planes) for r in testbed.regions_for(frame)]
+    radius = FRAME_PADDING[frame]
+    out = []
+    for r in testbed.regions_for(frame):
+        key = (testbed.name, testbed.definition_hash, r.name, radius)
+        if key not in _BLOCKED:
+            _BLOCKED[key] = blocked_faces(r, radius, _blockers(testbed))
+        out.append(pad_region(r, radius, planes, _BLOCKED[key]))
+    return out
+
+
+def chebyshev_centre(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, float] | None:
+    """Centre and radius of the largest ball in ``A x ≤ b`` (None if empty)."""
+    norms = np.linalg.norm(A, axis=1)
+    res = linprog(
+        c=[0, 0, 0, -1.0],
+        A_ub=np.column_stack([A, norms]),
+        b_ub=b,
+        bounds=[(None, None)] * 3 + [(0, None)],
+        method="highs",
+    )
+    if res.status != 0:
+        return None
+    return res.x[:3], float(res.x[3])
+
+
+def project(polys: list[Polytope], x: np.ndarray, margin: float = 0.0) -> np.ndarray:
+    """The point nearest ``x`` in the union of ``polys``, ``margin`` [m] inside if it fits."""
+    x = np.asarray(x, float)
+    best, dist = x, np.inf
+    for p in polys:
+        if p.violation(x) <= 1e-9 and margin == 0.0:
+            return x
+        cheb = chebyshev_centre(p.A, p.b)
+        if cheb is None:
+            continue
+        m = min(margin, 0.5 * cheb[1])
+        cons = {
+            "type": "ineq",
+            "fun": lambda y, p=p, m=m: p.b - m - p.A @ y,
+            "jac": lambda y, p=p: -p.A,
+        }
+        res = minimize(
+            lambda y: float(np.sum((y - x) ** 2)),
+            cheb[0],
+            jac=lambda y: 2 * (y - x),
+            constraints=[cons],
+            method="SLSQP",
+        )
+        d = float(np.linalg.norm(res.x - x))
+        if d < dist:
+            best, dist = res.x, d
+    return best

@@ -2,229 +2,250 @@
 of the planning frames (torso, palms, knees, feet), solved with CasADi/IPOPT.
 
 Every frame's path is a chain of degree-7 Bezier segments on a time grid shared by all
-frames (each phase split into as many segments as its longest region chain, in proportion
-to path length). Constraints: C2 continuity; every control point of a moving frame inside
-its segment's padded free region; contact and held frames fixed; goals reached; zero
-velocity and acceleration at contacts, the start and the end; departure from and approach
-to a contact along the surface normal; reachability ``H (p_frame − p_torso) ≤ h`` at every
-control point. Cost: ``w1 · path_len_dynamics + w2 · RigL`` (the log of the variance of
-the squared knee–foot distance: a relaxation of the rigid shank).
+frames (`cwbp_planner.grid`); contacts, holds, goals, rest at contacts, departure and
+approach along surface normals and C2 continuity are built into the chains
+(`cwbp_planner.chains`). Inequalities, all screened (`cwbp_planner.nlp`):
 
-The formulation is a `GuideProblem` so that Stage 2 adds its constraints to the same
-problem and warm-starts from Stage 1's primal-dual solution.
+* ``region``: every control point of a moving frame inside its segment's padded free
+  region (the convex-hull property keeps the whole curve there);
+* ``reach``: ``H (p_frame − p_torso) ≤ h`` at every control point
+  (`cwbp_planner.reachability`).
+
+Cost ``w1 · path_len_dynamics + w2 · RigL``: per moving segment of duration T [s] the
+velocity energy ``d Σ|ΔP|² / T`` plus ``accel_weight · Σ|Δ²P|² / T³`` (a smooth path
+length), and RigL, ``log(ε + var)`` of the squared knee–foot distance over the control
+points (a relaxation of the rigid shank; the variance as an epigraph variable).
 """
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
+import scipy.sparse as sp
 
 from cwbp_gym.errors import PlanInfeasible
 from cwbp_gym.registry import Sequence, Testbed
-from cwbp_planner.guide import KinematicGuide, SolveStats
-from cwbp_planner.reachability import ReachableSet, reachable_sets
-from cwbp_planner.regions import Polytope, frame_polytopes, region_path
+from cwbp_planner import nlp
+from cwbp_planner.chains import DEGREE, Chains, build_chains
+from cwbp_planner.grid import SegmentGrid, build_grid
+from cwbp_planner.guide import KinematicGuide
+from cwbp_planner.reachability import reachable_sets
+from cwbp_planner.regions import Polytope, frame_polytopes, project
 from cwbp_planner.schedule import FrameSchedule, frame_schedules
 
-DEGREE = 7
 FRAMES: tuple[str, ...] = (
-    "torso", "left_palm", "right_palm", "left_knee", "right_knee", "left_foot", "right_foot",
-)  # fmt: skip
+    "torso",
+    "left_palm",
+    "right_palm",
+    "left_knee",
+    "right_knee",
+    "left_foot",
+    "right_foot",
+)
+RIGL_EPS = 1e-6  # [m⁴] keeps RigL's log finite for a perfectly rigid shank
 
 
 @dataclass(frozen=True, kw_only=True)
 class GuideConfig:
-    """Stage 1-2 settings."""
+    """Stage 1-2 settings (lengths in metres, times in seconds)."""
 
-    w1: float = 1.0  # path length / derivative cost weight
-    w2: float = 1e-2  # RigL weight
+    w1: float = 1.0  # path length / derivative cost weight [1/(m² s)]
+    accel_weight: float = 0.1  # acceleration energy relative to velocity energy [s²]
+    w2: float = 1e-2  # RigL weight (cost units per log m⁴)
     use_knees: bool = True  # False: the "spline avoid env w/o knee" baseline
-    min_segment_fraction: float = 0.2  # shortest segment as a fraction of its phase
-    ipopt_tol: float = 1e-6
-    max_iter: int = 500
     stage2: bool = True  # False: the "w/o Stage 2" ablation
+    min_segment_fraction: float = 0.2  # shortest segment as a fraction of its phase
+    tol: float = 1e-6  # IPOPT tol (scaled KKT error)
+    constr_viol_tol: float = 1e-8  # IPOPT constraint violation tolerance [m]
+    max_iter: int = 500  # IPOPT iterations per solve
+    screen_margin: float = 0.1  # rows with slack below this [m] are imposed (see nlp)
+    max_rounds: int = 5  # screening rounds per stage
+    alpha_margin: float = 0.5  # Stage 2: DCOL pairs with α below 1 + this are imposed
+    alpha_min: float = 1.0  # Stage 2: the imposed α(β) ≥ alpha_min
+
+    def ipopt(self) -> dict:
+        return {
+            "print_level": 0,
+            "sb": "yes",
+            "tol": self.tol,
+            "max_iter": self.max_iter,
+            "constr_viol_tol": self.constr_viol_tol,
+            "mu_strategy": "adaptive",
+        }
 
 
 @dataclass
 class GuideProblem:
-    opti: ca.Opti
+    """The Stage-1 problem: schedules, grid, chains, padded regions and the NLP."""
+
     frames: tuple[str, ...]
-    points: dict[str, list[ca.MX]]  # frame -> per segment (3, DEGREE + 1)
-    segment_times: np.ndarray
-    phase_of_segment: np.ndarray
-    regions: dict[str, list[str]]
-    initial: dict[str, list[np.ndarray]]
     schedules: dict[str, FrameSchedule]
-    stats: dict[str, SolveStats] = field(default_factory=dict)
+    polys: dict[str, list[Polytope]]
+    grid: SegmentGrid
+    chains: Chains
+    nlp: nlp.NLP
+    z0: np.ndarray
+    solutions: dict[str, nlp.Solution] = field(default_factory=dict)
 
-    def control_points(self, sol=None) -> dict[str, np.ndarray]:
-        value = (lambda x: sol.value(x)) if sol is not None else None
-        out = {}
-        for f, segs in self.points.items():
-            out[f] = np.stack([np.asarray(value(p)).T if value else self.initial[f][i].T
-                               for i, p in enumerate(segs)])  # fmt: skip
-        return out
+    def offsets(self) -> dict[str, int]:
+        """Each frame's first column in `point_matrix`."""
+        sizes = np.cumsum([0] + [len(self.chains.points[f]) for f in self.frames])
+        return {f: int(k) for f, k in zip(self.frames, sizes, strict=False)}
+
+    def point_matrix(self) -> ca.SX:
+        """All unique control points (3, N) [m] as SX of ``nlp.z``, frames in order."""
+        return ca.horzcat(*[p for f in self.frames for p in self.chains.points[f]])
+
+    def guide(self, z: np.ndarray) -> KinematicGuide:
+        """The `KinematicGuide` of decision vector ``z``."""
+        off = self.offsets()
+        pts = np.asarray(ca.Function("X", [self.nlp.z], [self.point_matrix()])(z))
+        cps = {f: pts[:, off[f] + self.chains.ids[f]].transpose(1, 2, 0) for f in self.frames}
+        names = {
+            f: [self.polys[f][r].name if r is not None else "" for r in self.grid.region[f]]
+            for f in self.frames
+        }
+        return KinematicGuide(
+            control_points=cps,
+            segment_times=self.grid.times.copy(),
+            regions=names,
+            phase_of_segment=self.grid.phase_of.copy(),
+            stats={k: s.stats for k, s in self.solutions.items()},
+        )
 
 
-def _segment_grid(schedules, polys, sequence, cfg):
-    """Shared segment times, the phase of each segment, each frame's region per segment and
-    its region polyline per moving phase."""
-    times, phase_of, regions = [0.0], [], {f: [] for f in schedules}
-    polylines: dict[str, dict[int, list]] = {f: {} for f in schedules}
-    for i, phase in enumerate(sequence.phases):
-        paths = {}
-        for f, sch in schedules.items():
-            if sch.fixed[i]:
-                paths[f] = ([None], [0.0])
-            else:
-                idx, lengths, pts = region_path(
-                    polys[f], sch.start_estimate[i], sch.end_estimate[i]
-                )
-                paths[f] = (idx, lengths)
-                polylines[f][i] = pts
-        dominant = max(paths, key=lambda f: (len(paths[f][0]), sum(paths[f][1])))
-        k = len(paths[dominant][0])
-        lengths = np.maximum(np.asarray(paths[dominant][1]), 1e-6)
-        frac = lengths / lengths.sum()
-        frac = np.maximum(frac, cfg.min_segment_fraction)
-        frac /= frac.sum()
-        t0 = times[-1]
-        times += list(t0 + np.cumsum(frac) * phase.duration)
-        phase_of += [i] * k
-        for f, (path, _) in paths.items():
-            n = len(path)
-            regions[f] += [path[min(int(j * n / k), n - 1)] for j in range(k)]
-    return np.asarray(times), np.asarray(phase_of), regions, polylines
+def _linear_rows(problem_pts: tuple[ca.SX, ca.SX], rows: list[tuple[np.ndarray, list, float]]):
+    """``G z ≤ h`` from rows (coefficients (k,), point-coordinate indices (k,), rhs)."""
+    X, z = problem_pts
+    J, c = ca.Function("M", [z], [ca.jacobian(X, z), X])(np.zeros(z.numel()))
+    J, c = sp.csr_matrix(J.sparse()), np.asarray(c).ravel()
+    data, ri, ci, rhs = [], [], [], []
+    for r, (coef, idx, b, _) in enumerate(rows):
+        data += list(coef)
+        ci += list(idx)
+        ri += [r] * len(idx)
+        rhs.append(b)
+    R = sp.csr_matrix((data, (ri, ci)), shape=(len(rows), X.numel()))
+    return (R @ J).tocsr(), np.asarray(rhs) - R @ c, [row[3] for row in rows]
 
 
 def build_stage1(
     testbed: Testbed, sequence: Sequence, initial_base_xy, cfg: GuideConfig
 ) -> GuideProblem:
-    """The Stage-1 problem of ``sequence`` on ``testbed`` from ``initial_base_xy`` [m].
-
-    Fixed segments are not decision variables: a contact is a constant, a held frame one
-    3-vector variable per phase; this keeps the equality constraints independent."""
+    """The Stage-1 problem of ``sequence`` on ``testbed`` from ``initial_base_xy`` [m]."""
     frames = FRAMES if cfg.use_knees else tuple(f for f in FRAMES if "knee" not in f)
-    schedules = frame_schedules(testbed, sequence, initial_base_xy, frames)
-    polys = {f: frame_polytopes(testbed, f, schedules[f].surfaces) for f in frames}
-    times, phase_of, region_idx, polylines = _segment_grid(schedules, polys, sequence, cfg)
+    surfaces = {f: sorted({s for p in sequence.phases for s in _surfaces(p, f)}) for f in frames}
+    polys = {f: frame_polytopes(testbed, f, surfaces[f]) for f in frames}
+    schedules = frame_schedules(
+        testbed, sequence, initial_base_xy, frames, project=lambda f, x: project(polys[f], x, 0.02)
+    )
+    grid = build_grid(
+        schedules, polys, [p.duration for p in sequence.phases], cfg.min_segment_fraction
+    )
+    ch = build_chains(schedules, grid, DEGREE)
     reach = reachable_sets(testbed.joint_limits or None)
-    opti = ca.Opti()
-    n_seg = len(times) - 1
-    initial = {f: schedules[f].initial_guess(times, phase_of, DEGREE, polylines[f]) for f in frames}
-    points: dict[str, list] = {}
+    problem = GuideProblem(frames, schedules, polys, grid, ch, None, np.zeros(0))  # type: ignore[arg-type]
+    z = ch.z
+    off = problem.offsets()
+    X = ca.vec(problem.point_matrix())  # (3N, 1)
+    region_rows, reach_rows, seen = [], [], set()
     for f in frames:
-        sch = schedules[f]
-        sch.bind(phase_of)
-        held: dict[int, ca.MX] = {}
-        segs = []
-        for s in range(n_seg):
-            i = int(phase_of[s])
-            if sch.contact[i] is not None:
-                segs.append(ca.repmat(ca.DM(sch.contact[i]), 1, DEGREE + 1))
-            elif sch.fixed[i]:
-                if i not in held:
-                    held[i] = opti.variable(3)
-                    opti.set_initial(held[i], initial[f][s][:, 0])
-                segs.append(ca.repmat(held[i], 1, DEGREE + 1))
-            else:
-                var = opti.variable(3, DEGREE + 1)
-                opti.set_initial(var, initial[f][s])
-                segs.append(var)
-        points[f] = segs
-    names = {f: [polys[f][r].name if r is not None else "" for r in region_idx[f]] for f in frames}
+        for s in np.flatnonzero(ch.moving[f]):
+            poly = polys[f][grid.region[f][s]]
+            for k in set(ch.ids[f][s].tolist()):
+                if ch.const[f][k] is None and (f, k, poly.name) not in seen:
+                    seen.add((f, k, poly.name))
+                    idx = [3 * (off[f] + k) + a for a in range(3)]
+                    region_rows += [
+                        (poly.A[r], idx, poly.b[r], f"{f} s{s} p{k} {poly.name}[{r}]")
+                        for r in range(len(poly.b))
+                    ]
+        if f not in reach:
+            continue
+        H, h = reach[f].H, reach[f].h
+        for s in range(len(grid.phase_of)):
+            for kf, kt in zip(ch.ids[f][s], ch.ids["torso"][s], strict=True):
+                if (ch.const[f][kf] is not None and ch.const["torso"][kt] is not None) or (
+                    f,
+                    kf,
+                    kt,
+                ) in seen:
+                    continue
+                seen.add((f, kf, kt))
+                idx = [3 * (off[f] + kf) + a for a in range(3)] + [
+                    3 * (off["torso"] + kt) + a for a in range(3)
+                ]
+                reach_rows += [
+                    (np.concatenate([H[r], -H[r]]), idx, h[r], f"{f} s{s} p{kf} t{kt} [{r}]")
+                    for r in range(len(h))
+                ]
+    cost, g, lbg, ubg, zs, z0, lbz = _cost(problem, cfg)
+    z_all = ca.vertcat(z, *zs)
+    families = [
+        nlp.linear_family(name, *_linear_rows((X, z_all), rows))
+        for name, rows in (("region", region_rows), ("reach", reach_rows))
+        if rows
+    ]
+    problem.nlp = nlp.NLP(
+        z_all, cost, g, np.asarray(lbg), np.asarray(ubg), np.concatenate([ch.lbz, lbz]), families
+    )
+    problem.z0 = np.concatenate([ch.z0, z0])
+    return problem
+
+
+def _surfaces(phase, frame: str) -> list[str]:
+    c, g = phase.contact(frame), phase.goal(frame)
+    return [x for x in (c.surface if c else None, g.surface if g else None) if x]
+
+
+def _cost(problem: GuideProblem, cfg: GuideConfig):
+    """Objective, nonlinear rows (RigL epigraph) and their extra variables."""
+    ch, T = problem.chains, problem.grid.times
+    d = ch.degree
     cost = 0
-    for f in frames:
-        sch, P = schedules[f], points[f]
-        for s in range(n_seg):
-            i = int(phase_of[s])
-            if sch.fixed[i]:
-                continue
-            dur = times[s + 1] - times[s]
-            d1 = P[s][:, 1:] - P[s][:, :-1]
+    for f in problem.frames:
+        for s in np.flatnonzero(ch.moving[f]):
+            P = ca.horzcat(*ch.segment(f, s))
+            dur = T[s + 1] - T[s]
+            d1 = P[:, 1:] - P[:, :-1]
             d2 = d1[:, 1:] - d1[:, :-1]
-            cost += cfg.w1 * (ca.sumsqr(d1) * DEGREE / dur + 0.1 * ca.sumsqr(d2) / dur**3)
-            poly: Polytope = polys[f][region_idx[f][s]]
-            opti.subject_to(
-                ca.vec(ca.DM(poly.A) @ P[s] - ca.repmat(ca.DM(poly.b), 1, DEGREE + 1)) <= 0
-            )
-        for s in range(n_seg):
-            i = int(phase_of[s])
-            torso_fixed = schedules["torso"].fixed[i]
-            if f in reach and not (sch.fixed[i] and torso_fixed):
-                _reach(opti, reach[f], P[s], points["torso"][s])
-        _continuity(opti, P, times, [sch.fixed[int(phase_of[s])] for s in range(n_seg)])
-        sch.boundary_constraints(opti, P, times, phase_of, DEGREE)
+            cost += cfg.w1 * (ca.sumsqr(d1) * d / dur + cfg.accel_weight * ca.sumsqr(d2) / dur**3)
+    g, lbg, ubg, zs, z0, lbz = [], [], [], [], [], []
     if cfg.use_knees and cfg.w2 > 0:
         for side in ("left", "right"):
-            k, ft = ca.horzcat(*points[f"{side}_knee"]), ca.horzcat(*points[f"{side}_foot"])
-            d2 = ca.sum1((k - ft) ** 2)  # squared knee-foot distance per control point
-            mean, var = opti.variable(), opti.variable()
-            opti.set_initial(mean, 0.12)
-            opti.set_initial(var, 1e-3)
-            # Epigraph form keeps the Hessian sparse: var >= mean squared deviation.
-            opti.subject_to(var >= ca.sumsqr(d2 - mean) / d2.numel())
-            cost += cfg.w2 * ca.log(1e-4 + var)
-    opti.minimize(cost)
-    return GuideProblem(opti, frames, points, times, phase_of, names, initial, schedules)
+            kn, ft = f"{side}_knee", f"{side}_foot"
+            pairs = sorted(
+                {
+                    (a, b)
+                    for s in range(len(T) - 1)
+                    for a, b in zip(ch.ids[kn][s], ch.ids[ft][s], strict=True)
+                }
+            )
+            d2 = ca.vertcat(*[ca.sumsqr(ch.points[kn][a] - ch.points[ft][b]) for a, b in pairs])
+            mean, var = ca.SX.sym(f"rigl_mean_{side}"), ca.SX.sym(f"rigl_var_{side}")
+            zs += [mean, var]
+            z0 += [0.12, 1e-4]
+            lbz += [-np.inf, 0.0]
+            g.append(var - ca.sumsqr(d2 - mean) / d2.numel())  # var ≥ mean squared deviation
+            lbg.append(0.0)
+            ubg.append(np.inf)
+            cost += cfg.w2 * ca.log(RIGL_EPS + var)
+    return cost, ca.vertcat(*g) if g else ca.SX(0, 1), lbg, ubg, zs, z0, lbz
 
 
-def _reach(opti: ca.Opti, rs: ReachableSet, P: ca.MX, T: ca.MX) -> None:
-    H, h = ca.DM(rs.H), ca.DM(rs.h)
-    opti.subject_to(ca.vec(H @ (P - T) - ca.repmat(h, 1, P.shape[1])) <= 0)
-
-
-def _continuity(opti: ca.Opti, P: list, times: np.ndarray, fixed: list[bool]) -> None:
-    """C2 joints between consecutive segments (skipped between two fixed segments)."""
-    for s in range(len(P) - 1):
-        if fixed[s] and fixed[s + 1]:
-            continue
-        ta, tb = times[s + 1] - times[s], times[s + 2] - times[s + 1]
-        a, b = P[s], P[s + 1]
-        opti.subject_to(a[:, -1] == b[:, 0])
-        opti.subject_to((a[:, -1] - a[:, -2]) / ta == (b[:, 1] - b[:, 0]) / tb)
-        opti.subject_to((a[:, -1] - 2 * a[:, -2] + a[:, -3]) / ta**2
-                        == (b[:, 2] - 2 * b[:, 1] + b[:, 0]) / tb**2)  # fmt: skip
-
-
-def solve(
-    problem: GuideProblem,
-    cfg: GuideConfig,
-    stage: str = "stage1",
-    warm: dict | None = None,
-    expand: bool = True,
-) -> KinematicGuide:
-    """Solve with IPOPT (optionally warm-started: ``{"x": ..., "lam_g": ...}``)."""
-    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.tol": cfg.ipopt_tol, "expand": expand,
-            "ipopt.max_iter": cfg.max_iter, "ipopt.sb": "yes"}  # fmt: skip
-    if warm is not None:
-        opts.update({"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
-                     "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9})  # fmt: skip
-        problem.opti.set_initial(problem.opti.x, warm["x"])
-        problem.opti.set_initial(problem.opti.lam_g, warm["lam_g"])
-    problem.opti.solver("ipopt", opts)
-    t0 = time.perf_counter()
-    try:
-        sol = problem.opti.solve()
-        success = True
-    except RuntimeError:
-        sol = problem.opti.debug
-        success = False
-    elapsed = time.perf_counter() - t0
-    stats = problem.opti.stats()
-    problem.stats[stage] = SolveStats(
-        status=str(stats.get("return_status")), success=success,
-        iterations=int(stats.get("iter_count", -1)), time=elapsed,
-        objective=float(sol.value(problem.opti.f)),
-    )  # fmt: skip
-    if not success:
-        raise PlanInfeasible(f"IPOPT: {stats.get('return_status')}", stage=stage)
-    problem.last_solution = sol  # type: ignore[attr-defined]
-    return KinematicGuide(
-        control_points=problem.control_points(sol), segment_times=problem.segment_times,
-        regions=problem.regions, phase_of_segment=problem.phase_of_segment,
-        stats=dict(problem.stats),
-    )  # fmt: skip
+def solve_stage1(problem: GuideProblem, cfg: GuideConfig) -> KinematicGuide:
+    """Solve Stage 1; raises `PlanInfeasible` when IPOPT fails."""
+    sol = nlp.solve(
+        problem.nlp,
+        problem.z0,
+        options=cfg.ipopt(),
+        margin=cfg.screen_margin,
+        max_rounds=cfg.max_rounds,
+        stage="stage1",
+    )
+    problem.solutions["stage1"] = sol
+    if not sol.stats.success:
+        raise PlanInfeasible(f"IPOPT: {sol.stats.status}", stage="stage1")
+    return problem.guide(sol.z)
