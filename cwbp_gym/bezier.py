@@ -40,7 +40,7 @@ def evaluate(
     control_points: np.ndarray, segment_times: np.ndarray, t: np.ndarray | float, order: int = 0
 ) -> np.ndarray:
     """Piecewise curve ``(S, d+1, 3)`` over ``segment_times`` (S + 1,) [s] at times ``t``;
-    returns (len(t), 3) (times outside are clamped to the ends)."""  # fmt: skip
+    returns (len(t), 3) (times outside are clamped to the ends)."""
     t = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), segment_times[0], segment_times[-1])
     seg = np.clip(np.searchsorted(segment_times, t, side="right") - 1, 0, len(segment_times) - 2)
     out = np.empty((len(t), control_points.shape[2]))

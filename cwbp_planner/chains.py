@@ -7,7 +7,7 @@ has inequality constraints only and no duplicated control points:
 * a frame fixed in a phase (contact or held) sits at one point: a constant in contact or
   at the start, else the end point of its previous motion;
 * a motion starts at rest (``P0 = P1 = P2``) and ends at rest (``P_{d-2} = P_{d-1} = P_d``),
-  at its contact target or goal where it has one;
+  at its contact target or goal where it has one (a soft goal is a cost, see Stage 1);
 * departure from a contact along its surface normal: ``P3 = P0 + a n`` (``a ≥ 0``), and
   approach to a contact along its normal: ``P_{d-3} = P_d + b n`` (``b ≥ 0``);
 * C2 continuity across segments of a motion: the next segment's first three control
@@ -42,6 +42,7 @@ class Chains:
     const: dict[str, list[np.ndarray | None]] = field(default_factory=dict)
     ids: dict[str, np.ndarray] = field(default_factory=dict)  # (S, d + 1) point ids
     moving: dict[str, np.ndarray] = field(default_factory=dict)  # (S,) bool
+    soft_goals: list[tuple[str, int, np.ndarray]] = field(default_factory=list)  # frame, id, goal
 
     @property
     def z(self) -> ca.SX:
@@ -125,6 +126,9 @@ def _frame_chain(ch: Chains, f: str, sch: FrameSchedule, grid: SegmentGrid) -> N
                 target = sch.target(i)
                 if target is not None:
                     P[d] = ch.constant(f, target)
+                elif sch.goal[i] is not None:  # soft goal: a free end point, pulled by a cost
+                    P[d] = ch.variable(f, g[d])
+                    ch.soft_goals.append((f, P[d], sch.goal[i]))
                 if run_end:
                     if P[d] is None:
                         P[d] = ch.variable(f, g[d])

@@ -171,6 +171,63 @@ def _run_merge(a: argparse.Namespace) -> int:
     return 0
 
 
+@command
+def _guide(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("guide", help="plan a kinematic guide (Stages 1-2) and draw it",
+                       description="Stage 1 (frame paths in the free regions, reachable) and "
+                       "Stage 2 (self-collision refinement) for one sequence from one base "
+                       "position; writes the guide as .npz and a picture of the frame paths.")
+    p.add_argument("--testbed", required=True, help="testbed name, e.g. ObstructedHole")
+    p.add_argument("--sequence", required=True,
+                   help="contact sequence of the testbed, e.g. obstructed_left_step (a unique "
+                   "suffix such as left-step is accepted)")
+    p.add_argument("--knee-style", default=None, metavar="S",
+                   help="knee style of the sequence (default: the sequence's default)")
+    p.add_argument("--base-xy", default=None, metavar="X,Y",
+                   help="initial base position [m] (default: the testbed's nominal start)")
+    p.add_argument("--no-stage2", action="store_true",
+                   help='Stage 1 only (the paper\'s "w/o Stage 2" ablation)')
+    p.add_argument("--no-knees", action="store_true",
+                   help='no knee frames (the "spline avoid env w/o knee" baseline)')
+    p.add_argument("--out", type=Path, default=None, metavar="FILE.npz", help="guide to write")
+    p.add_argument("--plot", type=Path, default=None, metavar="FILE.png",
+                   help="picture of the frame paths and control points in the testbed")
+    p.set_defaults(run=_run_guide)
+
+
+def _run_guide(a: argparse.Namespace) -> int:
+    from cwbp_gym.registry import list_sequences, load_sequence, load_testbed
+    from cwbp_planner.guide_plot import plot_guide
+    from cwbp_planner.guides import GuideConfig, check_guide, plan_guide
+
+    tb = load_testbed(a.testbed)
+    names = list_sequences(a.testbed)
+    want = a.sequence.replace("-", "_")
+    match = [n for n in names if n == want] or [n for n in names if n.endswith(want)]
+    if len(match) != 1:
+        raise CwbpError(f"sequence {a.sequence!r} of {a.testbed}: valid: {names}")
+    seq = load_sequence(match[0], knee_style=a.knee_style)
+    xy = tuple(float(v) for v in _csv(a.base_xy)) if a.base_xy else tb.start.base_xy
+    if len(xy) != 2:
+        raise CwbpError(f"--base-xy needs X,Y, got {a.base_xy!r}")
+    cfg = GuideConfig(stage2=not a.no_stage2, use_knees=not a.no_knees)
+    guide = plan_guide(tb, seq, xy, cfg)
+    for stage, st in guide.stats.items():
+        print(f"{stage}: {st.status}, {st.iterations} iterations, {st.time:.2f} s")
+    r = check_guide(tb, seq, xy, guide)
+    print(f"max violation: region {r.region:.1e} m, reach {r.reach:.1e} m, contact "
+          f"{r.contact:.1e} m; min alpha: control points {r.alpha_control_points:.4f}, "
+          f"dense {r.alpha_dense:.4f}")
+    if a.out:
+        guide.to_npz(a.out)
+        print(f"wrote {a.out}")
+    if a.plot:
+        plot_guide(tb, guide, a.plot, title=f"{tb.name} / {seq.name} ({seq.knee_style}) "
+                   f"from {xy}")
+        print(f"wrote {a.plot}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="cwbp-planner", description="Whole-body plans for the G1 in confined spaces.")

@@ -98,13 +98,15 @@ def solve(
     z0: np.ndarray,
     *,
     options: dict,
+    warm_options: dict,
     margin: float,
     max_rounds: int,
     warm: Solution | None = None,
     stage: str = "stage1",
 ) -> Solution:
     """Solve ``nlp`` from ``z0`` (or ``warm``) with screening (see the module docstring);
-    ``options`` are IPOPT options, ``margin`` the slack [row units] below which a row is
+    ``options`` are IPOPT options (``warm_options`` added to them when warm-starting: from
+    ``warm`` or in a later screening round), ``margin`` the slack [row units] below which a row is
     imposed. Returns the last solve's solution; its stats sum over the rounds."""
     z = np.asarray(z0, float)
     for fam in nlp.families:
@@ -129,14 +131,7 @@ def solve(
             **{f"ipopt.{k}": v for k, v in options.items()},
         }
         if lam:
-            opts.update(
-                {
-                    "ipopt.warm_start_init_point": "yes",
-                    "ipopt.warm_start_bound_push": 1e-6,
-                    "ipopt.warm_start_mult_bound_push": 1e-6,
-                    "ipopt.mu_init": 1e-4,
-                }
-            )
+            opts.update({f"ipopt.{k}": v for k, v in warm_options.items()})
         solver = ca.nlpsol(stage, "ipopt", {"x": zm, "f": f_mx, "g": ca.vertcat(*parts)}, opts)
         lam0 = [lam.get("g", np.zeros(nlp.g.numel()))]
         for fam, r in zip(nlp.families, rows, strict=True):

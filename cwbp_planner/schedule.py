@@ -2,10 +2,12 @@
 (in contact or held), its start, goals and contact normals, and where it is estimated to
 be at every phase boundary (for the region search, the time split and the initial guess).
 
-**Estimates.** A frame's position at the end of a phase is its goal, else its next
-contact, else (a frame the sequence leaves free, e.g. the torso while the feet climb) an
-*anchor* estimate that keeps the start pose's offsets: the torso over the feet's mean, a
-knee over its foot, a palm beside the torso (`ANCHORS`). Frames are estimated in the order
+**Estimates.** A frame's position at the end of a phase is its next contact, else its
+goal (a knee style's goal is *soft*: Stage 1 pulls the knee towards it by a cost, and its
+estimate is moved into the knee's free space), else (a frame the sequence leaves free,
+e.g. the torso while the feet climb) an *anchor* estimate that keeps the start pose's
+offsets: the torso over the feet's mean, a knee over its foot, a palm beside the torso
+(`ANCHORS`), moved into the frame's free space. Frames are estimated in the order
 of `ANCHORS`, so each anchor is known before the frames that follow it.
 
 The registry's positions assume the robot at the testbed's nominal start; a spawn offset
@@ -64,6 +66,7 @@ class FrameSchedule:
     contact: list[np.ndarray | None]  # contact position [m] (None: not in contact)
     normal: list[np.ndarray | None]  # contact surface normal (unit)
     goal: list[np.ndarray | None]  # position at the phase's end [m]
+    soft: list[bool]  # the goal is a knee style's (a cost in Stage 1, not a constraint)
     surfaces: list[str] = field(default_factory=list)  # contact surfaces it ever touches
     start_estimate: list[np.ndarray] = field(default_factory=list)  # (3,) [m]
     end_estimate: list[np.ndarray] = field(default_factory=list)  # (3,) [m]
@@ -77,17 +80,17 @@ class FrameSchedule:
         return self.contact[0] if self.contact[0] is not None else self.start
 
     def target(self, i: int) -> np.ndarray | None:
-        """The prescribed end of moving phase ``i``: the next contact, else its goal."""
+        """The prescribed end of moving phase ``i``: the next contact, else its hard goal."""
         if i + 1 < self.n_phases and self.contact[i + 1] is not None:
             return self.contact[i + 1]
-        return self.goal[i]
+        return None if self.soft[i] else self.goal[i]
 
 
 def _base(
     testbed: Testbed, sequence: Sequence, base_xy, frame: str, start: np.ndarray
 ) -> FrameSchedule:
     shift = np.array([*(np.asarray(base_xy, float) - np.asarray(testbed.start.base_xy)), 0.0])
-    fixed, contact, normal, goal, surfaces = [], [], [], [], set()
+    fixed, contact, normal, goal, soft, surfaces = [], [], [], [], [], set()
     for phase in sequence.phases:
         c, g = phase.contact(frame), phase.goal(frame)
         fixed.append(c is not None or frame in phase.hold)
@@ -96,9 +99,10 @@ def _base(
         )
         normal.append(None if c is None else np.asarray(c.normal, float))
         goal.append(None if g is None else np.asarray(g.position, float))
+        soft.append(g is not None and g.from_knee_style)
         surfaces |= {c.surface} if c is not None else set()
         surfaces |= {g.surface} if g is not None and g.surface else set()
-    return FrameSchedule(frame, start, fixed, contact, normal, goal, sorted(surfaces))
+    return FrameSchedule(frame, start, fixed, contact, normal, goal, soft, sorted(surfaces))
 
 
 def frame_schedules(
@@ -123,6 +127,8 @@ def frame_schedules(
                 here.append(sch.contact[i] if sch.contact[i] is not None else here[-1])
                 continue
             end = sch.target(i)
+            if end is None and sch.goal[i] is not None:  # a soft goal, moved into free space
+                end = project(f, sch.goal[i]) if project is not None else sch.goal[i]
             if end is None:
                 anchors = [a for a in ANCHORS[f] if a in bound]
                 if anchors:

@@ -13,8 +13,9 @@ approach along surface normals and C2 continuity are built into the chains
 
 Cost ``w1 · path_len_dynamics + w2 · RigL``: per moving segment of duration T [s] the
 velocity energy ``d Σ|ΔP|² / T`` plus ``accel_weight · Σ|Δ²P|² / T³`` (a smooth path
-length), and RigL, ``log(ε + var)`` of the squared knee–foot distance over the control
-points (a relaxation of the rigid shank; the variance as an epigraph variable).
+length); the soft knee-style goals ``knee_goal_weight · |P_d − goal|²``; and RigL,
+``log(ε + var)`` of the squared knee–foot distance over the control points (a relaxation
+of the rigid shank; the variance as an epigraph variable).
 """
 
 from __future__ import annotations
@@ -54,6 +55,7 @@ class GuideConfig:
     w1: float = 1.0  # path length / derivative cost weight [1/(m² s)]
     accel_weight: float = 0.1  # acceleration energy relative to velocity energy [s²]
     w2: float = 1e-2  # RigL weight (cost units per log m⁴)
+    knee_goal_weight: float = 1e3  # soft (knee style) goal: weight of |P − goal|² [1/m²]
     use_knees: bool = True  # False: the "spline avoid env w/o knee" baseline
     stage2: bool = True  # False: the "w/o Stage 2" ablation
     min_segment_fraction: float = 0.2  # shortest segment as a fraction of its phase
@@ -64,6 +66,18 @@ class GuideConfig:
     max_rounds: int = 5  # screening rounds per stage
     alpha_margin: float = 0.5  # Stage 2: DCOL pairs with α below 1 + this are imposed
     alpha_min: float = 1.0  # Stage 2: the imposed α(β) ≥ alpha_min
+
+    warm_mu_init: float = 1e-4  # IPOPT barrier parameter when warm-starting
+    warm_push: float = 1e-6  # IPOPT warm_start_(mult_)bound_push
+
+    def ipopt_warm(self) -> dict:
+        """IPOPT options added for a warm start."""
+        return {
+            "warm_start_init_point": "yes",
+            "mu_init": self.warm_mu_init,
+            "warm_start_bound_push": self.warm_push,
+            "warm_start_mult_bound_push": self.warm_push,
+        }
 
     def ipopt(self) -> dict:
         return {
@@ -212,6 +226,8 @@ def _cost(problem: GuideProblem, cfg: GuideConfig):
             d1 = P[:, 1:] - P[:, :-1]
             d2 = d1[:, 1:] - d1[:, :-1]
             cost += cfg.w1 * (ca.sumsqr(d1) * d / dur + cfg.accel_weight * ca.sumsqr(d2) / dur**3)
+    for f, k, goal in ch.soft_goals:
+        cost += cfg.knee_goal_weight * ca.sumsqr(ch.points[f][k] - ca.DM(goal))
     g, lbg, ubg, zs, z0, lbz = [], [], [], [], [], []
     if cfg.use_knees and cfg.w2 > 0:
         for side in ("left", "right"):
@@ -241,6 +257,7 @@ def solve_stage1(problem: GuideProblem, cfg: GuideConfig) -> KinematicGuide:
         problem.nlp,
         problem.z0,
         options=cfg.ipopt(),
+        warm_options=cfg.ipopt_warm(),
         margin=cfg.screen_margin,
         max_rounds=cfg.max_rounds,
         stage="stage1",

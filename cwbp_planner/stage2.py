@@ -152,6 +152,7 @@ def solve_stage2(problem: GuideProblem, cfg: GuideConfig, yaw: float) -> Kinemat
         nlp2,
         warm.z,
         options=cfg.ipopt(),
+        warm_options=cfg.ipopt_warm(),
         margin=cfg.screen_margin,
         max_rounds=cfg.max_rounds,
         warm=warm,
