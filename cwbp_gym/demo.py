@@ -71,8 +71,10 @@ def summary(model: mujoco.MjModel) -> str:
     for name in g1.actuated_joints():
         s = specs[name]
         kp, kd = s.gains("tracking")
-        lines.append(f"  {name:28s} {s.lower:8.3f} {s.upper:8.3f} {s.effort:7.1f} "
-                     f"{s.velocity:5.0f} {kp:7.2f} {kd:6.3f} {s.motor}")  # fmt: skip
+        lines.append(
+            f"  {name:28s} {s.lower:8.3f} {s.upper:8.3f} {s.effort:7.1f} "
+            f"{s.velocity:5.0f} {kp:7.2f} {kd:6.3f} {s.motor}"
+        )
     return "\n".join(lines)
 
 
@@ -91,13 +93,19 @@ def step_cost_us(model: mujoco.MjModel, steps: int = 2000) -> float:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=Path("out/g1_standing.png"),
-                        help="PNG to write (default: %(default)s)")  # fmt: skip
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("out/g1_standing.png"),
+        help="PNG to write (default: %(default)s)",
+    )
     args = parser.parse_args(argv)
     model = build_mujoco_model()
     print(summary(model))
-    print(f"  mj_step (standing, flat ground, dt={model.opt.timestep * 1e3:.1f} ms): "
-          f"{step_cost_us(model):.1f} µs")  # fmt: skip
+    print(
+        f"  mj_step (standing, flat ground, dt={model.opt.timestep * 1e3:.1f} ms): "
+        f"{step_cost_us(model):.1f} µs"
+    )
     data = mujoco.MjData(model)
     data.qpos[:] = standing_qpos(model)
     mujoco.mj_forward(model, data)

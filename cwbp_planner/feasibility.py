@@ -131,8 +131,12 @@ def check_plan(
         defect = max(defect, float(np.abs(err).max()))
         for c in phase.contacts:
             forces.setdefault(c.frame, np.zeros((len(us), 6)))[k] = wrenches[c.frame]
-            cone = max(cone, cone_violation(wrenches[c.frame], np.asarray(c.rotation), c.mu,
-                                            c.frame in g1.FOOT_FRAMES))  # fmt: skip
+            cone = max(
+                cone,
+                cone_violation(
+                    wrenches[c.frame], np.asarray(c.rotation), c.mu, c.frame in g1.FOOT_FRAMES
+                ),
+            )
     lo, hi = model.lowerPositionLimit[7:], model.upperPositionLimit[7:]
     qj = xs[:, 7:nq]
     pos_violation = float(max(0.0, (lo - qj).max(), (qj - hi).max()))

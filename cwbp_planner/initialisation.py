@@ -45,7 +45,7 @@ def solve_ik(
 
     Each iteration solves ``min Σ w_i ‖J_i dq + e_i‖² + posture_weight ‖dq_joints‖²
     + damping ‖dq‖²`` and clamps joints to their limits.
-    """  # fmt: skip
+    """
     data = model.createData()
     q = q_init.copy()
     lo, hi = model.lowerPositionLimit, model.upperPositionLimit
@@ -105,7 +105,7 @@ def boundary_posture(
     torso_weight: float = 0.05,
 ) -> tuple[np.ndarray, float]:
     """IK posture at a phase boundary: held frames on target, free frames at the guide,
-    CoM over the held feet."""  # fmt: skip
+    CoM over the held feet."""
     positions, weights, rotations = {}, {}, {}
     for f, p in guide.items():
         positions[f] = np.asarray(p)
@@ -114,8 +114,12 @@ def boundary_posture(
         positions[f], weights[f] = np.asarray(p), 100.0
         if f in g1.FOOT_FRAMES:
             rotations[f] = np.asarray(rot)
-    task = IKTask(positions=positions, position_weights=weights, rotations=rotations,
-                  com_xy=contacts.support_xy())  # fmt: skip
+    task = IKTask(
+        positions=positions,
+        position_weights=weights,
+        rotations=rotations,
+        com_xy=contacts.support_xy(),
+    )
     return solve_ik(model, q_init, task)
 
 
@@ -153,7 +157,7 @@ def schedule_reference(
 
     ``phases``: sequence of `Stage3Phase`. Returns ``(x_ref(t), postures, worst IK
     residual)``; the first posture is ``q0``.
-    """  # fmt: skip
+    """
     times, postures, worst = [0.0], [np.asarray(q0, dtype=float)], 0.0
     start = 0.0
     for i, phase in enumerate(phases):

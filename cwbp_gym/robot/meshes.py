@@ -23,18 +23,24 @@ def read_stl_vertices(path: Path) -> np.ndarray:
     n = int(np.frombuffer(raw, dtype="<u4", count=1, offset=80)[0])
     if len(raw) < 84 + 50 * n:
         raise RobotModelError(f"{path}: truncated binary STL ({n} triangles announced)")
-    records = np.frombuffer(raw, dtype=np.dtype([("normal", "<f4", 3), ("v", "<f4", (3, 3)),
-                                                 ("attr", "<u2")]), count=n, offset=84)  # fmt: skip
+    records = np.frombuffer(
+        raw,
+        dtype=np.dtype([("normal", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")]),
+        count=n,
+        offset=84,
+    )
     return np.unique(records["v"].reshape(-1, 3).astype(np.float64), axis=0)
 
 
 def _rpy_matrix(r: float, p: float, y: float) -> np.ndarray:
     cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    return np.array([
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ])  # fmt: skip
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
 
 
 def _origin(elem: ET.Element | None) -> tuple[np.ndarray, np.ndarray]:

@@ -41,6 +41,9 @@ class Stage3Config:
     #: CSQP inequality constraints.
     friction: Literal["barrier", "hard"] = "barrier"
     w_friction_barrier: float = 1.0
+    #: Barrier weight in pass 2, which starts near feasible: stiffer, to close the small
+    #: cone violations a soft barrier leaves.
+    w_friction_barrier_pass2: float = 10.0
     #: Facets of the linearised palm/knee friction cone (inner approximation).
     friction_facets: int = 4
     #: Baumgarte gains of the contact models (position, velocity).
@@ -59,9 +62,11 @@ class Stage3Config:
     #: Pass 1 (dynamics, guides, limits; no collisions). False = the "w/o dyn pass"
     #: ablation: the collision pass starts from the seed.
     dynamic_pass: bool = True
-    max_iter_pass1: int = 60
-    max_iter_pass2: int = 40
+    max_iter_pass1: int = 25
+    max_iter_pass2: int = 25
     termination_tolerance: float = 1e-3
-    max_qp_iters: int = 200
-    eps_abs: float = 1e-4
+    #: ADMM iterations per QP: the QP dominates an SQP iteration (~10 ms per 100 QP
+    #: iterations per 100 knots); 50 with eps_abs 1e-3 keeps the SQP steps useful.
+    max_qp_iters: int = 50
+    eps_abs: float = 1e-3
     eps_rel: float = 0.0

@@ -226,11 +226,16 @@ def knot_model(
                 )
 
     nj = m.nv - 6
-    wx = np.concatenate([
-        np.full(3, cfg.wx_base_position), np.full(3, cfg.wx_base_orientation),
-        np.full(nj, cfg.wx_joint), np.full(3, cfg.wx_base_velocity),
-        np.full(3, cfg.wx_base_velocity), np.full(nj, cfg.wx_joint_velocity),
-    ])  # fmt: skip
+    wx = np.concatenate(
+        [
+            np.full(3, cfg.wx_base_position),
+            np.full(3, cfg.wx_base_orientation),
+            np.full(nj, cfg.wx_joint),
+            np.full(3, cfg.wx_base_velocity),
+            np.full(3, cfg.wx_base_velocity),
+            np.full(nj, cfg.wx_joint_velocity),
+        ]
+    )
     xreg = crocoddyl.ResidualModelState(state, problem.state_reference(t), nu)
     costs.addCost(
         "x_reg",

@@ -8,6 +8,7 @@ pass-1 solution, and warm-starts a new solver from pass 1.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -54,8 +55,9 @@ def pair_distances(ctx: RobotContext, q: np.ndarray, pair_ids: list[int]) -> np.
         pair = ctx.geometry.collisionPairs[pid]
         a, b = ctx.geometry.geometryObjects[pair.first], ctx.geometry.geometryObjects[pair.second]
         result = coal.DistanceResult()
-        coal.distance(a.geometry, gdata.oMg[pair.first], b.geometry, gdata.oMg[pair.second],
-                      request, result)  # fmt: skip
+        coal.distance(
+            a.geometry, gdata.oMg[pair.first], b.geometry, gdata.oMg[pair.second], request, result
+        )
         out[i] = result.min_distance
     return out
 
@@ -143,7 +145,8 @@ def solve_stage3(
         n_active = sum(len(a) for a in active)
         if n_active:
             stats = passes.setdefault("pass2", PassStats(collision_constraints=n_active))
-            shooting = build_shooting_problem(ctx, cfg, problem, ts, active)
+            cfg2 = dataclasses.replace(cfg, w_friction_barrier=cfg.w_friction_barrier_pass2)
+            shooting = build_shooting_problem(ctx, cfg2, problem, ts, active)
             solver = _solver(shooting, cfg)
             _run(solver, xs, us, cfg.max_iter_pass2, stats)
             xs, us = [np.array(x) for x in solver.xs], [np.array(u) for u in solver.us]

@@ -73,7 +73,7 @@ def _knot(state, actuation, x0, com_target, effort, *, terminal: bool):
     dam = crocoddyl.DifferentialActionModelContactFwdDynamics(
         state, actuation, contacts, costs, constraints, 0.0, True
     )
-    return crocoddyl.IntegratedActionModelEuler(dam, 0.0 if terminal else DT)  # fmt: skip
+    return crocoddyl.IntegratedActionModelEuler(dam, 0.0 if terminal else DT)
 
 
 def test_csqp_solves_multi_knot_contact_problem_with_wrench_cones():

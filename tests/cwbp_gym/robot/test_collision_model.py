@@ -71,6 +71,7 @@ def test_no_refined_self_pair_collides_when_standing():
     mujoco.mj_forward(model, data)
     fromto = np.zeros(6)
     for a, b in REFINED_SET.self_pairs:
-        d = mujoco.mj_geomDistance(model, data, model.geom(f"col_{a}").id,
-                                   model.geom(f"col_{b}").id, 1.0, fromto)  # fmt: skip
+        d = mujoco.mj_geomDistance(
+            model, data, model.geom(f"col_{a}").id, model.geom(f"col_{b}").id, 1.0, fromto
+        )
         assert d > 0.0, f"{a} and {b} overlap by {-d:.3f} m in the standing posture"

@@ -78,7 +78,16 @@ def _two_phase_problem(ctx, *, palm_shift: float = 0.0) -> Stage3Problem:
     return dataclasses.replace(problem, state_reference=reference)
 
 
-CFG = Stage3Config(self_collision=False, environment_collision=False)
+# Tight QPs and enough SQP iterations to converge on this small problem (the defaults
+# trade QP accuracy for speed on long plans).
+CFG = Stage3Config(
+    self_collision=False,
+    environment_collision=False,
+    max_qp_iters=200,
+    eps_abs=1e-4,
+    max_iter_pass1=60,
+    max_iter_pass2=40,
+)
 
 
 @pytest.mark.parametrize("friction", ["hard", "barrier"])
@@ -87,8 +96,9 @@ def test_two_phase_plan_passes_independent_feasibility_check(ctx, friction):
     cfg = dataclasses.replace(CFG, friction=friction)
     result = solve_stage3(problem, cfg, ctx)
     assert result.passes["pass1"].converged
-    report = check_plan(ctx, problem, result.t, result.xs, result.us,
-                        kd=cfg.contact_gains[1], dt=cfg.dt)  # fmt: skip
+    report = check_plan(
+        ctx, problem, result.t, result.xs, result.us, kd=cfg.contact_gains[1], dt=cfg.dt
+    )
     assert report.feasible, report.reason
     assert report.torque_violation <= 1e-3 and report.cone_violation <= CONE_TOL
     # The independent dynamics gives the solver's contact forces.

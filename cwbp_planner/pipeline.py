@@ -1,0 +1,340 @@
+"""The full pipeline (paper §IV-D): Stage 1 → Stage 2 → Stage 3, timed per stage, returning
+a `cwbp_gym.dataset.Plan` with its independently checked verdict.
+
+Configurations of Table I are `PIPELINE_CONFIGS` of the same pipeline:
+
+* ``full`` — Stages 1, 2, 3 (both Stage-3 passes);
+* ``no-knee`` — "spline avoid env w/o knee": guides without knee frames;
+* ``lin-interp`` — "linear frame interpolation": frames move on straight lines between
+  their contact targets and goals (no Stages 1-2);
+* ``no-stage2`` — "w/o Stage 2": Stage-1 guides go straight to Stage 3;
+* ``no-dyn-pass`` — "w/o dyn pass in Stage 3": the collision pass starts from the seed.
+
+`run_job` / `describe_planner` plug the pipeline into ``cwbp-planner build-dataset``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from dataclasses import dataclass, field
+
+import coal
+import numpy as np
+import pinocchio as pin
+
+from cwbp_gym.dataset import Feasibility, FrameReference, Plan, RobotLayout
+from cwbp_gym.errors import CwbpError, PlanInfeasible
+from cwbp_gym.registry import FLOOR, Sequence, Testbed, load_sequence, load_testbed
+from cwbp_gym.robot import g1
+from cwbp_planner.feasibility import FeasibilityReport, check_plan
+from cwbp_planner.guide import KinematicGuide
+from cwbp_planner.initialisation import schedule_reference
+from cwbp_planner.schedule import frame_schedules, start_pose
+from cwbp_planner.stage1 import FRAMES, GuideConfig
+from cwbp_planner.stage3 import (
+    EnvironmentObstacle,
+    RobotContext,
+    Stage3Config,
+    Stage3Phase,
+    Stage3Problem,
+    SurfaceContact,
+    solve_stage3,
+)
+
+END_EFFECTORS = ("left_foot", "right_foot", "left_palm", "right_palm")
+
+
+@dataclass(frozen=True, kw_only=True)
+class PipelineConfig:
+    name: str = "full"
+    guide: GuideConfig = field(default_factory=GuideConfig)
+    stage3: Stage3Config = field(default_factory=Stage3Config)
+    linear_interpolation: bool = False
+
+    def to_dict(self) -> dict:
+        return json.loads(json.dumps(dataclasses.asdict(self), default=str))
+
+
+PIPELINE_CONFIGS: dict[str, PipelineConfig] = {
+    "full": PipelineConfig(),
+    "no-knee": PipelineConfig(name="no-knee", guide=GuideConfig(use_knees=False)),
+    "lin-interp": PipelineConfig(name="lin-interp", linear_interpolation=True),
+    "no-stage2": PipelineConfig(name="no-stage2", guide=GuideConfig(stage2=False)),
+    "no-dyn-pass": PipelineConfig(name="no-dyn-pass", stage3=Stage3Config(dynamic_pass=False)),
+}
+
+
+def pipeline_config(name: str) -> PipelineConfig:
+    try:
+        return PIPELINE_CONFIGS[name]
+    except KeyError:
+        raise CwbpError(
+            f"unknown pipeline config {name!r}; valid: {sorted(PIPELINE_CONFIGS)}"
+        ) from None
+
+
+def environment_obstacles(testbed: Testbed) -> tuple[EnvironmentObstacle, ...]:
+    """The testbed's obstacles as coal convex shapes (the floor is a contact surface only)."""
+    out = []
+    for obs in testbed.obstacles:
+        verts = coal.StdVec_Vec3s()
+        for v in np.asarray(obs.vertices, float):
+            verts.append(v)
+        shape = coal.Convex.convexHull(verts, False, "")
+        out.append(EnvironmentObstacle(name=obs.name, shape=shape, placement=pin.SE3.Identity()))
+    return tuple(out)
+
+
+def stage3_phases(
+    testbed: Testbed, sequence: Sequence, shift: np.ndarray
+) -> tuple[Stage3Phase, ...]:
+    """Contact phases with world targets; start contacts move with the spawn ``shift`` [m]."""
+    phases = []
+    for phase in sequence.phases:
+        contacts = []
+        for c in phase.contacts:
+            obstacle = testbed.surfaces[c.surface].obstacle
+            contacts.append(
+                SurfaceContact(
+                    frame=c.frame,
+                    position=np.asarray(c.position) + (shift if c.from_start else 0.0),
+                    rotation=np.asarray(c.rotation),
+                    mu=float(c.friction),
+                    surface=c.surface,
+                    obstacle="" if obstacle == FLOOR else obstacle,
+                )
+            )
+        phases.append(Stage3Phase(duration=phase.duration, contacts=tuple(contacts)))
+    return tuple(phases)
+
+
+def linear_guide(testbed: Testbed, sequence: Sequence, base_xy) -> KinematicGuide:
+    """The "linear frame interpolation" baseline: each frame on a straight line from its
+    position at a phase's start to its target at the phase's end (degree-1 segments)."""
+    schedules = frame_schedules(testbed, sequence, base_xy, FRAMES)
+    times = np.concatenate([[0.0], np.cumsum([p.duration for p in sequence.phases])])
+    cps = {
+        f: np.stack(
+            [
+                np.stack([s.start_estimate[i], s.end_estimate[i]])
+                for i in range(len(sequence.phases))
+            ]
+        )
+        for f, s in schedules.items()
+    }
+    return KinematicGuide(
+        control_points=cps,
+        segment_times=times,
+        regions={},
+        phase_of_segment=np.arange(len(sequence.phases)),
+    )
+
+
+def build_guide(testbed, sequence, base_xy, cfg: PipelineConfig) -> KinematicGuide:
+    if cfg.linear_interpolation:
+        return linear_guide(testbed, sequence, base_xy)
+    from cwbp_planner.guides import plan_guide
+
+    return plan_guide(testbed, sequence, base_xy, cfg.guide)
+
+
+@dataclass
+class PipelineResult:
+    plan: Plan
+    report: FeasibilityReport | None
+    guide: KinematicGuide | None
+
+
+def plan(
+    testbed: Testbed | str,
+    sequence: Sequence | str,
+    initial_base_xy,
+    knee_style: str | None,
+    config: PipelineConfig | str = "full",
+) -> PipelineResult:
+    """Plan ``sequence`` on ``testbed`` from ``initial_base_xy`` [m] (Stages 1-3).
+
+    Never raises for an infeasible plan: the `Plan` carries the verdict and its reason."""
+    cfg = pipeline_config(config) if isinstance(config, str) else config
+    tb = load_testbed(testbed) if isinstance(testbed, str) else testbed
+    seq = load_sequence(sequence) if isinstance(sequence, str) else sequence
+    if knee_style is not None and knee_style != seq.knee_style:
+        seq = seq.with_knee_style(knee_style)
+    base_xy = np.asarray(initial_base_xy, float)
+    times: dict[str, float] = {}
+    iters: dict[str, int] = {}
+    t0 = time.perf_counter()
+    try:
+        guide = build_guide(tb, seq, base_xy, cfg)
+    except PlanInfeasible as exc:
+        return PipelineResult(
+            _failed_plan(tb, seq, base_xy, str(exc), time.perf_counter() - t0), None, None
+        )
+    for stage, st in guide.stats.items():
+        times[stage], iters[stage] = st.time, st.iterations
+    q0, _ = start_pose(tb, base_xy)
+    shift = np.array([*(base_xy - np.asarray(tb.start.base_xy)), 0.0])
+    phases = stage3_phases(tb, seq, shift)
+    ctx = RobotContext.build(environment_obstacles(tb))
+    t1 = time.perf_counter()
+    reference, _, _ = schedule_reference(ctx.model, q0, phases, guide.positions)
+    problem = Stage3Problem(
+        phases=phases,
+        x0=np.concatenate([q0, np.zeros(ctx.model.nv)]),
+        frame_reference=guide.positions,
+        state_reference=reference,
+        obstacles=environment_obstacles(tb),
+        tracked_frames=tuple(guide.control_points),
+    )
+    result = solve_stage3(problem, cfg.stage3, ctx)
+    times["stage3"] = time.perf_counter() - t1
+    for name, st in result.passes.items():
+        times[f"stage3_{name}"], iters[f"stage3_{name}"] = st.solve_time, st.iterations
+    report = check_plan(
+        ctx,
+        problem,
+        result.t,
+        result.xs,
+        result.us,
+        kd=cfg.stage3.contact_gains[1],
+        dt=cfg.stage3.dt,
+    )
+    return PipelineResult(
+        _plan_from(tb, seq, base_xy, guide, phases, result, report, ctx, times, iters),
+        report,
+        guide,
+    )
+
+
+def _contact_arrays(phases) -> tuple[np.ndarray, np.ndarray]:
+    active = np.zeros((len(phases), len(END_EFFECTORS)), bool)
+    normals = np.zeros((len(phases), len(END_EFFECTORS), 3))
+    for i, p in enumerate(phases):
+        for c in p.contacts:
+            j = END_EFFECTORS.index(c.frame)
+            active[i, j], normals[i, j] = True, np.asarray(c.rotation)[:, 2]
+    return active, normals
+
+
+def _plan_from(tb, seq, base_xy, guide, phases, result, report, ctx, times, iters) -> Plan:
+    nq = ctx.model.nq
+    data = ctx.model.createData()
+    com = np.array([pin.centerOfMass(ctx.model, data, x[:nq]) for x in result.xs])
+    active, normals = _contact_arrays(phases)
+    forces = {}
+    for j, ee in enumerate(END_EFFECTORS):
+        dim = 6 if ee in g1.FOOT_FRAMES else 3
+        f = report.forces.get(ee, np.zeros((len(result.us), 6)))
+        forces[ee] = np.ascontiguousarray(f[:, :dim])
+        del j
+    feas = Feasibility(
+        feasible=report.feasible,
+        reason="" if report.feasible else report.reason,
+        dynamics_defect=report.dynamics_defect,
+        max_penetration=report.max_penetration,
+        joint_limit_violation=report.joint_position_violation,
+        torque_limit_violation=report.torque_violation,
+        friction_cone_violation=report.cone_violation,
+    )
+    return Plan(
+        job_id="0" * 16,
+        spec_hash="",
+        job_spec="{}",
+        testbed=tb.name,
+        sequence=seq.name,
+        knee_style=seq.knee_style,
+        initial_base_xy=np.asarray(base_xy, float),
+        seed=0,
+        plan_kind="dynamic",
+        t=result.t,
+        q=result.xs[:, :nq],
+        v=result.xs[:, nq:],
+        tau=result.us,
+        com=com,
+        contact_forces=forces,
+        phase_index=result.phase_index.astype(np.int16),
+        active_contacts=active,
+        contact_normals=normals,
+        frame_refs={
+            f: FrameReference(control_points=cp, segment_times=guide.segment_times)
+            for f, cp in guide.control_points.items()
+        },
+        feasibility=feas,
+        solve_times=times,
+        solver_iterations=iters,
+    )
+
+
+def _failed_plan(tb, seq, base_xy, reason: str, elapsed: float) -> Plan:
+    """A placeholder-free record of a plan that failed before Stage 3: the start pose only."""
+    q0, _ = start_pose(tb, base_xy)
+    n_ph = len(seq.phases)
+    return Plan(
+        job_id="0" * 16,
+        spec_hash="",
+        job_spec="{}",
+        testbed=tb.name,
+        sequence=seq.name,
+        knee_style=seq.knee_style,
+        initial_base_xy=np.asarray(base_xy, float),
+        seed=0,
+        plan_kind="dynamic",
+        t=np.array([0.0]),
+        q=q0[None],
+        v=np.zeros((1, len(q0) - 1)),
+        tau=None,
+        com=np.zeros((1, 3)),
+        contact_forces=None,
+        phase_index=np.zeros(1, np.int16),
+        active_contacts=np.zeros((n_ph, 4), bool),
+        contact_normals=np.zeros((n_ph, 4, 3)),
+        frame_refs={},
+        feasibility=Feasibility(
+            feasible=False,
+            reason=reason,
+            dynamics_defect=np.nan,
+            max_penetration=np.nan,
+            joint_limit_violation=np.nan,
+            torque_limit_violation=np.nan,
+            friction_cone_violation=np.nan,
+        ),
+        solve_times={"guide": elapsed},
+        solver_iterations={},
+    )
+
+
+# --- cwbp-planner build-dataset plug-in ------------------------------------------------
+
+
+def robot_layout() -> RobotLayout:
+    specs = g1.joint_specs()
+    joints = g1.actuated_joints()
+    return RobotLayout(
+        nq=7 + len(joints),
+        nv=6 + len(joints),
+        nu=len(joints),
+        joint_names=joints,
+        end_effectors=END_EFFECTORS,
+        contact_dims=(6, 6, 3, 3),
+        planning_frames=FRAMES,
+        joint_position_limits=tuple((specs[j].lower, specs[j].upper) for j in joints),
+        torque_limits=tuple(specs[j].effort for j in joints),
+    )
+
+
+def describe_planner(config: str = "full"):
+    from cwbp_planner.jobs import PlannerDescription
+
+    return PlannerDescription(
+        layout=robot_layout(),
+        robot_model_hash=g1.model_hash(),
+        planner_config=pipeline_config(config).to_dict(),
+    )
+
+
+def run_job(spec) -> Plan:
+    """Plan one job spec (`cwbp_planner.jobs.JobSpec`)."""
+    name = json.loads(spec.planner_config).get("name", "full")
+    return plan(spec.testbed, spec.sequence, spec.initial_base_xy, spec.knee_style, name).plan
