@@ -2,10 +2,11 @@
 and projection; the region search is in `cwbp_planner.grid`.
 
 **Padding.** A frame carries a ball of radius ``FRAME_PADDING[frame]``; a region face is
-moved inwards by that radius when an obstacle (or the floor, or the outside of the domain)
-lies within the radius beyond it: the LP test of `_face_blocked`. Faces that cut through
-free space (between two overlapping regions) stay where they are, and so do faces that
-carry one of the frame's contact surfaces (the frame touches them by design).
+moved inwards by that radius when a ball centred in the (so far padded) region could
+reach an obstacle, the floor or the outside of the domain beyond it (`blocked_faces`, LP
+witnesses). Faces that cut through free space (between two overlapping regions) stay where
+they are, and so do faces that carry one of the frame's contact surfaces (the frame
+touches them by design).
 """
 
 from __future__ import annotations
@@ -64,35 +65,35 @@ def _blockers(testbed: Testbed) -> list[Blocker]:
     return out
 
 
-def _face_blocked(
-    A: np.ndarray, b: np.ndarray, k: int, r: float, blockers: list[Blocker], box: np.ndarray
-) -> bool:
-    """Whether a blocker overlaps (depth > 1 µm) the slab of depth ``r`` beyond face ``k``
-    of ``A x ≤ b``, the other faces relaxed by ``r``; ``box`` (2, 3) bounds the region."""
-    for Ao, bo, verts in blockers:
-        if verts is not None and (
-            np.any(verts.min(0) > box[1] + r) or np.any(verts.max(0) < box[0] - r)
-        ):
-            continue  # bounding boxes apart
-        if (
-            verts is None
-            and np.sum(np.minimum(Ao[0] * (box[0] - r), Ao[0] * (box[1] + r))) >= bo[0]
-        ):
-            continue  # the half-space misses the box
-        rows = np.vstack([np.delete(A, k, 0), A[k][None], -A[k][None], Ao])
-        n_o = np.linalg.norm(Ao, axis=1)
-        rhs = np.concatenate([np.delete(b, k) + r, [b[k] + r, -b[k]], bo])
-        depth = np.concatenate([np.zeros(len(A) + 1), n_o])  # maximise depth t in Ao
-        res = linprog(
-            c=[0, 0, 0, -1.0],
-            A_ub=np.column_stack([rows, depth]),
-            b_ub=rhs,
-            bounds=[(None, None)] * 3 + [(None, 1.0)],
-            method="highs",
-        )
-        if res.status == 0 and -res.fun > 1e-6:
-            return True
-    return False
+def _witness(
+    A: np.ndarray, b: np.ndarray, bc: np.ndarray, r: float, blocker: Blocker, box: np.ndarray
+) -> np.ndarray | None:
+    """A point of ``blocker`` (1 µm deep) within ∞-norm distance ``r`` of a centre in
+    ``A c ≤ bc``, as little beyond the faces ``A x ≤ b`` as possible; None if there is
+    none. ``box`` (2, 3) bounds the centres (a quick rejection test)."""
+    Ao, bo, verts = blocker
+    if verts is not None and (
+        np.any(verts.min(0) > box[1] + r) or np.any(verts.max(0) < box[0] - r)
+    ):
+        return None  # bounding boxes apart
+    if verts is None and np.sum(np.minimum(Ao[0] * (box[0] - r), Ao[0] * (box[1] + r))) >= bo[0]:
+        return None  # the half-space misses the box
+    # Variables (c, x, s): A c ≤ b, x in the blocker 1 µm deep, |c − x|_∞ ≤ r, and
+    # s ≥ A x − b, s ≥ 0 (how far x lies beyond each face); minimise Σ s.
+    k, m = len(A), len(Ao)
+    I = np.eye(3)
+    rows = np.block([
+        [A, np.zeros((k, 3)), np.zeros((k, k))],
+        [np.zeros((m, 3)), Ao, np.zeros((m, k))],
+        [I, -I, np.zeros((3, k))],
+        [-I, I, np.zeros((3, k))],
+        [np.zeros((k, 3)), A, -np.eye(k)],
+    ])  # fmt: skip
+    rhs = np.concatenate([bc, bo - 1e-6 * np.linalg.norm(Ao, axis=1), np.full(6, r), b])
+    cost = np.concatenate([np.zeros(6), np.ones(k)])
+    bounds = [(None, None)] * 6 + [(0.0, None)] * k
+    res = linprog(cost, A_ub=rows, b_ub=rhs, bounds=bounds, method="highs")
+    return res.x[3:6] if res.status == 0 else None
 
 
 def _normalised(region: FreeRegion) -> tuple[np.ndarray, np.ndarray]:
@@ -102,15 +103,49 @@ def _normalised(region: FreeRegion) -> tuple[np.ndarray, np.ndarray]:
 
 
 def blocked_faces(region: FreeRegion, radius: float, blockers: list[Blocker]) -> np.ndarray:
-    """Which faces (k,) of ``region`` a ball of ``radius`` [m] beyond them would hit."""
+    """Which faces (k,) of ``region`` to pad by ``radius`` [m] so that no ball centred in
+    the padded region meets a blocker. Starting from none: while a blocker point lies
+    within reach (``_witness``, ∞-norm: conservative), pad the face it lies furthest
+    beyond (of equals, the smallest face: the least volume lost)."""
     A, b = _normalised(region)
+    area = _face_areas(A, b, np.asarray(region.vertices, float))
     verts = np.asarray(region.vertices, float)
     box = (
         np.stack([verts.min(0), verts.max(0)])
         if len(verts)
         else np.array([[-np.inf] * 3, [np.inf] * 3])
     )
-    return np.array([_face_blocked(A, b, k, radius, blockers, box) for k in range(len(b))])
+    padded = np.zeros(len(b), dtype=bool)
+    while True:
+        new = np.zeros(len(b), dtype=bool)
+        for blocker in blockers:
+            x = _witness(A, b, b - radius * padded, radius, blocker, box)
+            if x is None:
+                continue
+            beyond = np.where(padded, -np.inf, np.round(A @ x - b, 6))
+            if beyond.max() > 0:
+                ties = np.flatnonzero(beyond == beyond.max())
+                new[ties[np.argmin(area[ties])]] = True
+        if not new.any():
+            return padded
+        padded |= new
+
+
+def _face_areas(A: np.ndarray, b: np.ndarray, verts: np.ndarray) -> np.ndarray:
+    """Area [m²] of each face of ``A x ≤ b`` from the polytope's vertices (0 if unknown)."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    out = np.zeros(len(b))
+    for k in range(len(b)):
+        on = verts[np.abs(verts @ A[k] - b[k]) < 1e-6] if len(verts) else verts
+        if len(on) < 3:
+            continue
+        u = np.linalg.svd(on - on.mean(0))[2][:2]  # in-plane axes
+        try:
+            out[k] = ConvexHull((on - on.mean(0)) @ u.T).volume
+        except QhullError:
+            pass
+    return out
 
 
 def pad_region(
