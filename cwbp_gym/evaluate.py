@@ -15,6 +15,14 @@ each episode's steps, then over episodes.
 >>> report = evaluate("G1ConfinedTrack-Hole-v0", "zero", episodes=10, dataset="dev.h5")
 >>> report["traversal_rate"], report["falls"]
 
+The report (also ``report.json`` in ``out_dir``): ``env_id``, ``policy``, ``episodes``,
+``dr``, ``pushes``, ``dataset``, ``seed``, ``success_criterion``, ``traversal_rate``,
+``successes``, ``falls`` (root fall or excessive tilt), ``fall_rate``, ``ends`` (count per
+episode end: plan_end, root_fall, excessive_tilt, sim_unstable), ``mean_tracking_error``
+and ``final_tracking_error`` (keys `ERRORS`, units in ``error_units``), ``mean_return``,
+``mean_episode_time`` [s], ``per_episode`` (the same per episode, with plan, sequence,
+steps and end), ``videos`` (paths), ``wall_s`` and, with ``out_dir``, ``report_path``.
+
 ``policy``: ``"zero"`` (zero residual: pure plan replay under the PD), an SB3 ``.zip``, an
 rsl-rl checkpoint ``.pt`` (or its TorchScript export), or a callable ``obs -> action``
 on the flat policy observation. Videos are GIFs when ``imageio-ffmpeg`` is not installed.
@@ -180,6 +188,7 @@ def evaluate(
     out_dir: str | os.PathLike[str] | None = None,
     videos: int = 0,
     video_size: tuple[int, int] = (400, 300),
+    video_fps: float = 25.0,
     seed: int = 0,
     progress: bool = True,
 ) -> dict[str, Any]:
@@ -187,7 +196,8 @@ def evaluate(
 
     ``dr`` switches Table I randomisation, ``pushes`` the base and hand pushes (None:
     as ``dr``). With ``out_dir``, ``report.json`` and the first ``videos`` episodes'
-    videos (``episode_000.gif``, or .mp4 with imageio-ffmpeg) are written there."""
+    videos (``episode_000.gif``, or .mp4 with imageio-ffmpeg; ``video_size`` [px],
+    ``video_fps`` frames per simulated second) are written there."""
     import gymnasium as gym
     from tqdm import tqdm
 
@@ -196,14 +206,18 @@ def evaluate(
 
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if videos and out_dir is None:
+        raise ValueError("videos need an out_dir to be written to")
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
     cfg = _make_config(dr, pushes, config)
     kw = {"render_mode": "rgb_array", "width": video_size[0], "height": video_size[1]}
     env = gym.make(env_id, dataset=dataset, sequence=sequence, config=cfg,
-                   **(kw if videos and out is not None else {}))  # fmt: skip
+                   **(kw if videos else {}))  # fmt: skip
     base = env.unwrapped
+    stride = max(1, round(1.0 / (video_fps * base.dt)))  # policy steps per video frame
+    fps = max(1, round(1.0 / (stride * base.dt)))
     n_obs, n_act = env.observation_space["policy"].shape[0], env.action_space.shape[0]
     act = load_policy(policy, n_obs, n_act)
     s, spawn = base.observation_structure["critic"], cfg.randomisation.spawn
@@ -220,7 +234,7 @@ def evaluate(
             obs, r, term, trunc, info = env.step(np.asarray(act(obs["policy"]), dtype=np.float32))
             ret += r
             errs.append(_errors(obs["critic"], s))
-            if record and info["step"] % 2 == 0:
+            if record and info["step"] % stride == 0:
                 frames.append(env.render())
             if term or trunc:
                 break
@@ -239,7 +253,7 @@ def evaluate(
             "final_error": dict(zip(ERRORS, errs_a[-1].tolist(), strict=True)),
         })  # fmt: skip
         if record:
-            video = write_video(frames, out / f"episode_{i:03d}.mp4", fps=round(0.5 / base.dt))
+            video = write_video(frames, out / f"episode_{i:03d}.mp4", fps=fps)
             video_files.append(str(video))
         bar.set_postfix(success=sum(r["success"] for r in rows), falls=_falls(rows))
     env.close()

@@ -27,16 +27,11 @@ import copy
 import csv
 import json
 import math
-import sys
 import time
+import tomllib
 import warnings
 from pathlib import Path
 from typing import Any
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 DEFAULT_CONFIG = Path(__file__).with_name("rsl_rl_ppo.toml")
 CURVE_FIELDS = ("iteration", "env_steps", "wall_s", "train_return", "eval_return",
@@ -90,6 +85,8 @@ def train(argv: list[str] | None = None) -> Path:
     cfg = load_config(args.config, args.set)
     env_cfg = cfg.pop("env", {})
     torch.manual_seed(args.seed)
+    if args.torch_threads:
+        torch.set_num_threads(args.torch_threads)
     dr = bool(env_cfg.get("dr", True))
     env = RslRlVecEnv(args.env, int(env_cfg.get("num_envs", 32)), seed=args.seed,
                       asynchronous=bool(env_cfg.get("asynchronous", False)),
@@ -148,6 +145,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a config key, e.g. actor.hidden_dims=[64,64]")  # fmt: skip
     ap.add_argument("--device", default="cpu", help="torch device of the networks (cpu)")
+    ap.add_argument("--torch-threads", type=int, default=0,
+                    help="torch CPU threads (0: torch's default; 1 on busy machines)")  # fmt: skip
     ap.add_argument("--eval-every", type=int, default=0,
                     help="evaluate every N iterations into curve.csv (0: never)")  # fmt: skip
     ap.add_argument("--eval-episodes", type=int, default=6, help="episodes per evaluation (6)")

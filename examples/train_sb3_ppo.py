@@ -91,6 +91,8 @@ def train(argv: list[str] | None = None) -> Path:
     from cwbp_gym.wrappers import make_sb3_vec_env
 
     dr = args.dr == "on"
+    if args.torch_threads:
+        torch.set_num_threads(args.torch_threads)
     args.out.mkdir(parents=True, exist_ok=True)
     settings = {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}
     (args.out / "train_config.json").write_text(json.dumps(settings, indent=2))
@@ -145,6 +147,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                     help="evaluate every N env steps into curve.csv (0: never)")  # fmt: skip
     ap.add_argument("--eval-episodes", type=int, default=6, help="episodes per evaluation (6)")
     ap.add_argument("--device", default="cpu", help="torch device (cpu)")
+    ap.add_argument("--torch-threads", type=int, default=0,
+                    help="torch CPU threads (0: torch's default; 1 on busy machines)")  # fmt: skip
     ap.add_argument("--verbose", type=int, default=1, help="SB3 verbosity (1)")
     return ap.parse_args(argv)
 

@@ -83,6 +83,8 @@ def test_checkpoints_evaluate_and_other_sizes_are_refused(library, train_dataset
         rows = list(csv.DictReader(f))
     assert [int(r["env_steps"]) for r in rows] == [16, 32]
     assert all(0.0 <= float(r["eval_traversal_rate"]) <= 1.0 for r in rows)
+    png = load_example("plot_learning_curve").plot(tmp_path / "curve.csv", tmp_path / "c.png")
+    assert png.stat().st_size > 0
     checkpoints = [path] + ([tmp_path / "policy.pt"] if library == "rsl_rl" else [])
     for ckpt in checkpoints:
         rep = evaluate(HOLE, ckpt, episodes=1, dataset=train_dataset, progress=False)

@@ -86,6 +86,8 @@ def test_policy_errors(tmp_path) -> None:
         load_policy(tmp_path / "p.onnx", 454, 27)
     with pytest.raises(ValueError, match="episodes"):
         evaluate(HOLE, episodes=0)
+    with pytest.raises(ValueError, match="out_dir"):
+        evaluate(HOLE, episodes=1, videos=1)
 
 
 def test_rsl_rl_checkpoint_of_another_size_is_refused(tmp_path) -> None:
