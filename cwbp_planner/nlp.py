@@ -10,9 +10,8 @@ repeated, warm-started from the primal-dual solution with the new rows' duals at
 until no row is violated. The result satisfies *every* row, and IPOPT factorises a
 KKT system a fraction of the full size.
 
-The Hessian of the Lagrangian is ``hess_lag``: exact for ``f`` and ``g`` (SX), without the
-curvature of callback rows (DCOL has first derivatives only), which IPOPT tolerates as a
-Gauss-Newton-like approximation.
+The Hessian of the Lagrangian is ``hess_lag``: exact for ``f`` and ``g`` (SX) and, for a
+family of callback rows (DCOL has first derivatives only), the family's own ``hessian``.
 """
 
 from __future__ import annotations
@@ -39,6 +38,9 @@ class RowFamily:
     size: int
     labels: list[str] = field(default_factory=list)  # per row, for diagnostics
     margin: float | None = None  # screening margin of this family (None: the solve's)
+    #: ``hessian(z, lam, rows)``: Σ lam_k ∇²s_k (nz, nz) as MX, where ``expr`` rows have no
+    #: second derivatives (a callback); None: no curvature (exact for linear rows).
+    hessian: Callable[[ca.MX, ca.MX, np.ndarray], ca.MX] | None = None
 
 
 def linear_family(
@@ -80,14 +82,28 @@ class Solution:
     stats: SolveStats
 
 
-def _hess_lag(nlp: NLP, n_screened: int) -> ca.Function:
-    lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", nlp.g.numel() + n_screened)
-    lag = lam_f * nlp.f + ca.dot(lam_g[: nlp.g.numel()], nlp.g)
-    H = ca.triu(ca.hessian(lag, nlp.z)[0])
+def _exact_hessian(nlp: NLP) -> ca.Function:
+    """``(z, lam_f, lam_g) -> ∇²(lam_f f + lam_gᵀ g)`` of the SX part."""
+    lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", nlp.g.numel())
+    H = ca.hessian(lam_f * nlp.f + ca.dot(lam_g, nlp.g), nlp.z)[0]
+    return ca.Function("hess_sx", [nlp.z, lam_f, lam_g], [H])
+
+
+def _hess_lag(nlp: NLP, exact: ca.Function, rows: list[np.ndarray]) -> ca.Function:
+    """IPOPT's Hessian of the Lagrangian: the SX part plus the families' ``hessian``."""
+    ng = nlp.g.numel()
+    x, lam_f = ca.MX.sym("x", nlp.z.numel()), ca.MX.sym("lam_f")
+    lam_g = ca.MX.sym("lam_g", ng + sum(len(r) for r in rows))
+    H = exact(x, lam_f, lam_g[:ng])
+    k = ng
+    for fam, r in zip(nlp.families, rows, strict=True):
+        if fam.hessian is not None and len(r):
+            H = H + fam.hessian(x, lam_g[k : k + len(r)], r)
+        k += len(r)
     return ca.Function(
         "hess_lag",
-        [nlp.z, ca.SX.sym("p", 0), lam_f, lam_g],
-        [H],
+        [x, ca.MX.sym("p", 0), lam_f, lam_g],
+        [ca.triu(H)],
         ["x", "p", "lam:f", "lam:g"],
         ["triu:hess:gamma:x:x"],
     )
@@ -116,6 +132,7 @@ def solve(
     lam_z = warm.lam_z if warm is not None else np.zeros(len(z))
     zm = ca.MX.sym("z", nlp.z.numel())
     fun = ca.Function("fg", [nlp.z], [nlp.f, nlp.g])
+    exact = _exact_hessian(nlp)
     total_iter, t0, status, rounds, sol = 0, time.perf_counter(), "", 0, None
     for _ in range(max_rounds):
         rounds += 1
@@ -126,7 +143,7 @@ def solve(
         ]
         n_scr = sum(len(r) for r in rows)
         opts = {
-            "hess_lag": _hess_lag(nlp, n_scr),
+            "hess_lag": _hess_lag(nlp, exact, rows),
             "print_time": False,
             **{f"ipopt.{k}": v for k, v in options.items()},
         }

@@ -64,6 +64,62 @@ def proxies(frames: tuple[str, ...], yaw: float) -> tuple[dict[str, Proxy], list
     return out, pairs
 
 
+class PairHessian(ca.Callback):
+    """``(positions (3n, 1), lam (P, 1)) -> Σ_k lam_k ∇²α_k`` (3n, 3n) w.r.t. the positions
+    of ``n`` bodies, by forward differences (step ``h`` [m]) of DCOL's exact gradients,
+    symmetrised; each pair on its own copy of its two bodies, so that 7 batched
+    evaluations give every pair's 6x6 block."""
+
+    def __init__(
+        self, name: str, shapes: list[Shape], pairs: np.ndarray, rot: np.ndarray, h: float = 1e-6
+    ) -> None:
+        ca.Callback.__init__(self)
+        self.n, self.pairs, self.h = len(shapes), np.asarray(pairs), h
+        twins = [shapes[i] for ab in self.pairs for i in ab]
+        self.ps = PairSet(twins, [(2 * k, 2 * k + 1) for k in range(len(self.pairs))])
+        self.rot = np.repeat(rot[None], len(twins), axis=0)
+        idx = 3 * self.pairs[:, :, None] + np.arange(3)  # (P, 2, 3) coordinates
+        flat = idx.reshape(len(self.pairs), 6)
+        self.rows = np.repeat(flat, 6, axis=1).ravel()  # (P·36,) row of each block entry
+        self.cols = np.tile(flat, (1, 6)).ravel()
+        key = self.cols * (3 * self.n) + self.rows
+        uniq, self.slot = np.unique(key, return_inverse=True)  # column-major nonzero order
+        m = 3 * self.n
+        self.sparsity = ca.Sparsity.triplet(m, m, (uniq % m).tolist(), (uniq // m).tolist())
+        self.construct(name, {})
+
+    def get_n_in(self) -> int:
+        return 2
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def _grad(self, x: np.ndarray) -> np.ndarray:
+        r = self.ps.evaluate(x.reshape(-1, 3), self.rot)
+        return np.concatenate([r.grad_pos_a, r.grad_pos_b], axis=1)  # (P, 6)
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity.dense(3 * self.n if i == 0 else len(self.pairs), 1)
+
+    def get_sparsity_out(self, i: int) -> ca.Sparsity:
+        return self.sparsity
+
+    def eval(self, arg: list[ca.DM]) -> list[ca.DM]:
+        pos = np.asarray(arg[0]).reshape(self.n, 3)
+        lam = np.asarray(arg[1]).ravel()
+        x = pos[self.pairs].reshape(-1, 6)  # (P, 6): p_a, p_b
+        blocks = np.empty((len(self.pairs), 6, 6))
+        g0 = self._grad(x)
+        for d in range(6):
+            y = x.copy()
+            y[:, d] += self.h
+            blocks[:, :, d] = (self._grad(y) - g0) / self.h
+        blocks = 0.5 * (blocks + blocks.transpose(0, 2, 1)) * lam[:, None, None]
+        data = np.zeros(self.sparsity.nnz())
+        np.add.at(data, self.slot, blocks.transpose(0, 2, 1).ravel())  # entry (row, col)
+        return [ca.DM(self.sparsity, data)]
+
+
 class ProxyPairs:
     """Every (proxy pair, control-point index) of a problem, deduplicated: bodies (B) with
     positions ``X(z)`` (B, 3) and pairs (P, 2) of body indices."""
@@ -94,7 +150,11 @@ class ProxyPairs:
         self.shapes = [self.proxies[n].shape for n, _ in self.bodies]
         self.pair_set = PairSet(self.shapes, self.pairs)
         self.rotations = np.repeat(yaw_matrix(yaw)[None], len(self.bodies), axis=0)  # (B, 3, 3)
-        self._callbacks: list[ProximityCallback] = []  # kept alive while solvers use them
+        self.yaw_rotation = yaw_matrix(yaw)
+        X = ca.vec(ca.horzcat(*pos))  # (3B, 1): body k in rows 3k..3k+2
+        z = problem.nlp.z
+        self.jacobian = ca.Function("J", [z], [ca.jacobian(X, z)])(np.zeros(z.numel()))  # (3B, nz)
+        self._callbacks: list[ca.Callback] = []  # kept alive while solvers use them
 
     def alpha(self, z: np.ndarray) -> np.ndarray:
         """α* (P,) at decision vector ``z``."""
@@ -106,7 +166,7 @@ class ProxyPairs:
             for (a, b), (s, j) in zip(self.pairs, self.where, strict=True)
         ]
 
-    def family(self, alpha_min: float, margin: float) -> nlp.RowFamily:
+    def family(self, alpha_min: float, margin: float, curvature: bool = True) -> nlp.RowFamily:
         """``α(z) − alpha_min ≥ 0`` as a screened family, pairs of two constant bodies out."""
         free = ~(self.const[self.pairs[:, 0]] & self.const[self.pairs[:, 1]])
 
@@ -129,7 +189,31 @@ class ProxyPairs:
             )  # vec(R) column-major
             return cb(pos, rot) - alpha_min
 
-        return nlp.RowFamily("dcol", slack, expr, len(self.pairs), self.labels(), margin=margin)
+        def hessian(zm: ca.MX, lam: ca.MX, rows: np.ndarray) -> ca.MX:
+            used = np.unique(self.pairs[rows])
+            local = np.searchsorted(used, self.pairs[rows])
+            cb = PairHessian(
+                f"dcol_hess{len(self._callbacks)}",
+                [self.shapes[b] for b in used],
+                local,
+                self.yaw_rotation,
+            )
+            self._callbacks.append(cb)
+            coords = (3 * used[:, None] + np.arange(3)).ravel()
+            J = self.jacobian[coords.tolist(), :]  # (3n, nz) constant
+            X = self.positions(zm)
+            Hp = cb(ca.vec(X[used.tolist(), :].T), lam)
+            return ca.mtimes(J.T, ca.mtimes(Hp, J))
+
+        return nlp.RowFamily(
+            "dcol",
+            slack,
+            expr,
+            len(self.pairs),
+            self.labels(),
+            margin=margin,
+            hessian=hessian if curvature else None,
+        )
 
 
 def solve_stage2(problem: GuideProblem, cfg: GuideConfig, yaw: float) -> KinematicGuide:
@@ -145,7 +229,7 @@ def solve_stage2(problem: GuideProblem, cfg: GuideConfig, yaw: float) -> Kinemat
         base.lbg,
         base.ubg,
         base.lbz,
-        [*base.families, pp.family(cfg.alpha_min, cfg.alpha_margin)],
+        [*base.families, pp.family(cfg.alpha_min, cfg.alpha_margin, cfg.dcol_curvature)],
         active={k: v.copy() for k, v in base.active.items()},
     )
     sol = nlp.solve(
