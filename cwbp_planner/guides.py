@@ -96,6 +96,7 @@ class GuideReport:
     region: float  # max over moving control points of the padded-region violation
     reach: float  # max over control points of H (p − p_torso) − h
     contact: float  # max distance of a contact frame's control points from its target
+    knee_goal: float  # max distance [m] of a knee from its (soft) knee-style goal
     alpha_control_points: float  # min α over pairs and control points
     alpha_dense: float  # min α over pairs and the dense time sampling
 
@@ -112,7 +113,8 @@ def check_guide(
     frames = tuple(guide.control_points)
     schedules = frame_schedules(testbed, sequence, initial_base_xy, frames)
     reach = reachable_sets(testbed.joint_limits or None)
-    region = reach_v = contact = 0.0
+    region = reach_v = contact = knee = 0.0
+    ends = np.cumsum([p.duration for p in sequence.phases])
     for f, cp in guide.control_points.items():
         sch = schedules[f]
         polys = {p.name: p for p in frame_polytopes(testbed, f, sch.surfaces)}
@@ -122,6 +124,8 @@ def check_guide(
                 region = max(region, max(polys[name].violation(x) for x in cp[s]))
             if sch.contact[i] is not None:
                 contact = max(contact, float(np.abs(cp[s] - sch.contact[i]).max()))
+        for i in np.flatnonzero(sch.soft):
+            knee = max(knee, float(np.linalg.norm(guide.evaluate(f, ends[i])[0] - sch.goal[i])))
         if f in reach:
             d = cp - guide.control_points["torso"]
             reach_v = max(reach_v, float((d @ reach[f].H.T - reach[f].h).max()))
@@ -130,6 +134,7 @@ def check_guide(
         region=region,
         reach=reach_v,
         contact=contact,
+        knee_goal=knee,
         alpha_control_points=float(proxy_alpha(guide, yaw).min()),
         alpha_dense=float(proxy_alpha(guide, yaw, samples_per_segment).min()),
     )

@@ -67,6 +67,8 @@ class GuideConfig:
     alpha_margin: float = 0.5  # Stage 2: DCOL pairs with α below 1 + this are imposed
     alpha_min: float = 1.0  # Stage 2: the imposed α(β) ≥ alpha_min
     dcol_curvature: bool = True  # Stage 2: DCOL's curvature (finite differences) in the Hessian
+    dcol_samples: int = 0  # Stage 2: α ≥ alpha_min also at this many interior times per segment
+    #: (0: at the control points only, as the paper)
 
     warm_mu_init: float = 1e-4  # IPOPT barrier parameter when warm-starting
     warm_push: float = 1e-6  # IPOPT warm_start_(mult_)bound_push

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from cwbp_gym import bezier
 from cwbp_gym.errors import PlanInfeasible
 from cwbp_gym.robot import PROXY_SET
 from cwbp_gym.robot.collision_model import Capsule as ProxyCapsule
@@ -121,33 +122,48 @@ class PairHessian(ca.Callback):
 
 
 class ProxyPairs:
-    """Every (proxy pair, control-point index) of a problem, deduplicated: bodies (B) with
-    positions ``X(z)`` (B, 3) and pairs (P, 2) of body indices."""
+    """Every (proxy pair, control-point index) of a problem, deduplicated, and optionally
+    ``samples`` interior times per segment (points of the curves: affine in the control
+    points too): bodies (B) with positions ``X(z)`` (B, 3) and pairs (P, 2) of bodies."""
 
-    def __init__(self, problem: GuideProblem, yaw: float) -> None:
+    def __init__(self, problem: GuideProblem, yaw: float, samples: int = 0) -> None:
         self.proxies, self.names = proxies(problem.frames, yaw)
         ch = problem.chains
-        bodies: dict[tuple[str, int], int] = {}
-        pairs: dict[tuple[int, int], tuple[int, int, int]] = {}
+        d = ch.degree
+        weights = bezier.bernstein(d, np.arange(1, samples + 1) / (samples + 1))  # (k, d + 1)
+        bodies: dict[tuple, int] = {}
+        exprs: list[ca.SX] = []
+        const: list[bool] = []
+        pairs: dict[tuple[int, int], tuple[int, int]] = {}
+
+        def body(name: str, s: int, j: int) -> int:
+            f = self.proxies[name].frame
+            ids = ch.ids[f][s]
+            if j <= d or len(set(ids.tolist())) == 1:  # a control point (or a fixed frame)
+                k = int(ids[min(j, d)])
+                key, x, c = (name, k), ch.points[f][k], ch.const[f][k] is not None
+            else:  # interior sample j - d of segment s
+                w = weights[j - d - 1]
+                key = (name, "t", s, j)
+                x = sum(float(w[i]) * ch.points[f][int(ids[i])] for i in range(d + 1))
+                c = all(ch.const[f][int(k)] is not None for k in ids)
+            if key not in bodies:
+                bodies[key] = len(bodies)
+                exprs.append(x + ca.DM(self.proxies[name].offset))
+                const.append(c)
+            return bodies[key]
+
         for s in range(len(problem.grid.phase_of)):
-            for j in range(ch.degree + 1):
+            for j in range(d + 1 + samples):
                 for a, b in self.names:
-                    ka, kb = (int(ch.ids[self.proxies[n].frame][s, j]) for n in (a, b))
-                    ia = bodies.setdefault((a, ka), len(bodies))
-                    ib = bodies.setdefault((b, kb), len(bodies))
-                    pairs.setdefault((ia, ib), (s, j, len(pairs)))
-        self.bodies = list(bodies)
+                    pairs.setdefault((body(a, s, j), body(b, s, j)), (s, j))
+        self.bodies = [k[0] for k in bodies]  # proxy name per body
         self.pairs = np.array(list(pairs), dtype=int).reshape(-1, 2)
-        self.where = np.array([v[:2] for v in pairs.values()], dtype=int).reshape(-1, 2)  # (s, j)
-        self.const = np.array(
-            [ch.const[self.proxies[n].frame][k] is not None for n, k in self.bodies]
-        )
-        pos = [
-            ch.points[self.proxies[n].frame][k] + ca.DM(self.proxies[n].offset)
-            for n, k in self.bodies
-        ]
+        self.where = np.array(list(pairs.values()), dtype=int).reshape(-1, 2)  # (s, j ≤ d: cp)
+        self.const = np.array(const)
+        pos = exprs
         self.positions = ca.Function("proxy_positions", [problem.nlp.z], [ca.horzcat(*pos).T])
-        self.shapes = [self.proxies[n].shape for n, _ in self.bodies]
+        self.shapes = [self.proxies[n].shape for n in self.bodies]
         self.pair_set = PairSet(self.shapes, self.pairs)
         self.rotations = np.repeat(yaw_matrix(yaw)[None], len(self.bodies), axis=0)  # (B, 3, 3)
         self.yaw_rotation = yaw_matrix(yaw)
@@ -162,7 +178,7 @@ class ProxyPairs:
 
     def labels(self) -> list[str]:
         return [
-            f"{self.bodies[a][0]}-{self.bodies[b][0]} s{s} j{j}"
+            f"{self.bodies[a]}-{self.bodies[b]} s{s} j{j}"
             for (a, b), (s, j) in zip(self.pairs, self.where, strict=True)
         ]
 
@@ -219,7 +235,7 @@ class ProxyPairs:
 def solve_stage2(problem: GuideProblem, cfg: GuideConfig, yaw: float) -> KinematicGuide:
     """Stage 2 from Stage 1's solution (``problem.solutions["stage1"]``)."""
     warm = problem.solutions["stage1"]
-    pp = ProxyPairs(problem, yaw)
+    pp = ProxyPairs(problem, yaw, cfg.dcol_samples)
     problem.proxy_pairs = pp  # type: ignore[attr-defined]
     base = problem.nlp
     nlp2 = nlp.NLP(
