@@ -67,8 +67,7 @@ class GuideConfig:
     alpha_margin: float = 0.5  # Stage 2: DCOL pairs with α below 1 + this are imposed
     alpha_min: float = 1.0  # Stage 2: the imposed α(β) ≥ alpha_min
     dcol_curvature: bool = True  # Stage 2: DCOL's curvature (finite differences) in the Hessian
-    dcol_samples: int = 0  # Stage 2: α ≥ alpha_min also at this many interior times per segment
-    #: (0: at the control points only, as the paper)
+    dcol_samples: int = 0  # Stage 2: interior sample times per segment with α ≥ alpha_min too
 
     warm_mu_init: float = 1e-4  # IPOPT barrier parameter when warm-starting
     warm_push: float = 1e-6  # IPOPT warm_start_(mult_)bound_push
@@ -83,6 +82,7 @@ class GuideConfig:
         }
 
     def ipopt(self) -> dict:
+        """IPOPT options of every solve."""
         return {
             "print_level": 0,
             "sb": "yes",
@@ -184,11 +184,8 @@ def build_stage1(
         H, h = reach[f].H, reach[f].h
         for s in range(len(grid.phase_of)):
             for kf, kt in zip(ch.ids[f][s], ch.ids["torso"][s], strict=True):
-                if (ch.const[f][kf] is not None and ch.const["torso"][kt] is not None) or (
-                    f,
-                    kf,
-                    kt,
-                ) in seen:
+                both_const = ch.const[f][kf] is not None and ch.const["torso"][kt] is not None
+                if both_const or (f, kf, kt) in seen:
                     continue
                 seen.add((f, kf, kt))
                 idx = [3 * (off[f] + kf) + a for a in range(3)] + [

@@ -10,7 +10,11 @@ to touch) through `cwbp_planner.collision.ProximityCallback` with its exact Jaco
 The problem is Stage 1's, warm-started from Stage 1's primal-dual solution, the new
 duals zero (paper: "heuristically zero-pad the dual variables of the SCA constraint").
 DCOL pairs are screened like the other rows (`cwbp_planner.nlp`): a pair enters when its
-α is below ``1 + alpha_margin``; the result satisfies every pair.
+α is below ``1 + alpha_margin``; the result satisfies every pair. DCOL gives first
+derivatives only; IPOPT's Hessian gets the pairs' curvature from `PairHessian` (forward
+differences of the exact gradients). ``dcol_samples > 0`` also imposes α ≥ 1 at interior
+times of every segment (points of the curve are affine in its control points), closing
+the gaps the paper's control-point constraint leaves.
 """
 
 from __future__ import annotations
@@ -236,7 +240,6 @@ def solve_stage2(problem: GuideProblem, cfg: GuideConfig, yaw: float) -> Kinemat
     """Stage 2 from Stage 1's solution (``problem.solutions["stage1"]``)."""
     warm = problem.solutions["stage1"]
     pp = ProxyPairs(problem, yaw, cfg.dcol_samples)
-    problem.proxy_pairs = pp  # type: ignore[attr-defined]
     base = problem.nlp
     nlp2 = nlp.NLP(
         base.z,

@@ -46,3 +46,12 @@ def test_failed_solve_raises_plan_infeasible() -> None:
     with pytest.raises(PlanInfeasible) as err:
         plan_guide(tb, seq, tb.start.base_xy, GuideConfig(max_iter=2))
     assert err.value.stage == "stage1"
+
+
+def test_interior_dcol_samples_close_the_gaps_between_control_points(plan) -> None:
+    tb, seq, xy, plain = plan("obstructed_right_step")
+    *_, sampled = plan("obstructed_right_step", dcol_samples=9)
+    a0 = check_guide(tb, seq, xy, plain).alpha_dense
+    a1 = check_guide(tb, seq, xy, sampled).alpha_dense
+    print(f"dense min alpha: control points only {a0:.4f}, with 9 samples/segment {a1:.4f}")
+    assert a1 > max(a0, 0.99)
