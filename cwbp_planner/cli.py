@@ -228,6 +228,41 @@ def _run_guide(a: argparse.Namespace) -> int:
     return 0
 
 
+
+@command
+def _benchmark(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "benchmark", help="the paper's Table I on this machine (success and solve time)",
+        description="Plan every sequence of the chosen testbeds from --trials seeded spawn "
+        "positions with each pipeline configuration; write table1.md (paper layout, next to "
+        "the paper's numbers), table1.json (every trial) and fig5_margins.png.")
+    p.add_argument("--testbed", type=_csv, default=None, metavar="A,B",
+                   help="testbeds (default: all)")
+    p.add_argument("--sequence", type=_csv, default=None, metavar="S,T",
+                   help="sequences (default: every sequence of the testbeds)")
+    p.add_argument("--trials", type=int, default=10, help="spawn positions per sequence (10)")
+    p.add_argument("--configs", type=_csv, default=["full"], metavar="C,D",
+                   help="pipeline configurations: full, no-knee, lin-interp, no-stage2, "
+                   "no-dyn-pass (default: full)")
+    p.add_argument("--seed", type=int, default=0, help="spawn sampling seed (default 0)")
+    p.add_argument("--out", type=Path, default=Path("out/benchmark"), help="output folder")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(run=_run_benchmark)
+
+
+def _run_benchmark(a: argparse.Namespace) -> int:
+    from cwbp_planner.benchmark import markdown_table, run_benchmark
+    from cwbp_planner.pipeline import pipeline_config
+
+    for c in a.configs:
+        pipeline_config(c)  # fail early on an unknown name
+    trials = run_benchmark(testbeds=a.testbed, sequences=a.sequence, trials=a.trials,
+                           configs=a.configs, out=a.out, seed=a.seed,
+                           progress=not a.no_progress)
+    print(markdown_table(trials, a.configs, sorted({t.sequence for t in trials})))
+    print(f"wrote {a.out}/table1.md, table1.json, fig5_margins.png")
+    return 0
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="cwbp-planner", description="Whole-body plans for the G1 in confined spaces.")

@@ -220,16 +220,27 @@ def specs_by_id(specs: Sequence[JobSpec]) -> dict[str, JobSpec]:
     return {s.job_id: s for s in specs}
 
 
-def registry_targets() -> list[Target]:
+def registry_targets(knee_styles: str = "default") -> list[Target]:
     """Every testbed x sequence of the testbed registry, as build targets.
 
-    The one place `build-dataset` meets the registry loader (`cwbp_gym.registry`);
-    until that is wired here, pass explicit targets (``--targets FILE.json``).
+    The one place `build-dataset` meets the registry loader (`cwbp_gym.registry`).
+    ``knee_styles``: "default" plans each sequence's default knee style, "all" every
+    style the sequence offers.
     """
-    raise CwbpError("build-dataset does not read the testbed registry yet "
-                    "(cwbp_gym.registry is not wired into cwbp_planner.jobs.registry_targets); "
-                    "pass --targets FILE.json with a list of {testbed, sequence, knee_styles, "
-                    "spawn_domain, testbed_hash, sequence_hash}")
+    from cwbp_gym.registry import definition_hash, list_sequences, load_sequence, load_testbed
+
+    targets = []
+    for name in list_sequences():
+        seq = load_sequence(name)
+        tb = load_testbed(seq.testbed)
+        styles = tuple(sorted(seq.knee_styles)) if knee_styles == "all" else (seq.knee_style,)
+        targets.append(Target(
+            testbed=tb.name, sequence=seq.name, knee_styles=styles,
+            spawn_domain=(tuple(tb.spawn.x), tuple(tb.spawn.y)),
+            testbed_hash=definition_hash("testbed", tb.name),
+            sequence_hash=definition_hash("sequence", seq.name),
+        ))  # fmt: skip
+    return targets
 
 
 def resolve_targets(testbeds: Sequence[str] | None, targets_file: Path | None) -> list[Target]:

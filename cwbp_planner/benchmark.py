@@ -1,0 +1,180 @@
+"""Table I of the paper on this machine: success k/n and mean (std) full-pipeline solve time
+per contact sequence and pipeline configuration, plus the safety-margin plot of Fig. 5.
+
+``cwbp-planner benchmark --testbed ObstructedHole --sequence obstructed_left_step
+--trials 10 --configs full,no-knee,lin-interp,no-stage2,no-dyn-pass --out bench/``
+writes ``table1.md`` (the paper's layout), ``table1.json`` (every trial) and
+``fig5_margins.png`` (joint-limit margins and minimum signed distances over time across
+the feasible trials of each sequence).
+
+Success = the independent feasibility check of `cwbp_planner.feasibility` passes.
+Initial base positions are drawn uniformly (seeded) from the testbed's spawn domain.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from cwbp_gym.registry import list_sequences, load_sequence, load_testbed
+
+#: The paper's Table I (success out of 10, mean (std) solve time [s]); REFERENCE.md.
+PAPER_TABLE1: dict[str, dict[str, str]] = {
+    "full": {
+        "tilted_stairs_opposing_hand_foot": "10/10 (174 (57))",
+        "hole_step_over": "10/10 (125 (31))",
+        "hole_step_on": "10/10 (180 (41))",
+        "obstructed_left_step": "7/10 (191 (37))",
+        "obstructed_right_step": "6/10 (332 (235))",
+    },
+    "no-knee": {"tilted_stairs_opposing_hand_foot": "9/10 (352 (147))"},
+    "lin-interp": {"tilted_stairs_opposing_hand_foot": "7/10 (632 (121))"},
+    "no-stage2": {
+        "tilted_stairs_opposing_hand_foot": "10/10 (255 (79))",
+        "hole_step_over": "10/10 (131 (20))",
+        "hole_step_on": "10/10 (189 (37))",
+        "obstructed_left_step": "1/10 (188)",
+        "obstructed_right_step": "0/10",
+    },
+    "no-dyn-pass": {
+        "tilted_stairs_opposing_hand_foot": "10/10 (133 (28))",
+        "hole_step_over": "7/10 (140 (44))",
+        "hole_step_on": "10/10 (163 (102))",
+        "obstructed_left_step": "4/10 (216 (33))",
+        "obstructed_right_step": "5/10 (233 (85))",
+    },
+}
+
+
+@dataclass
+class Trial:
+    config: str
+    sequence: str
+    base_xy: tuple[float, float]
+    feasible: bool
+    reason: str
+    solve_time: float  # [s], all stages
+    stage_times: dict[str, float] = field(default_factory=dict)
+    t: list[float] = field(default_factory=list)
+    min_distance: list[float] = field(default_factory=list)
+    joint_margin: list[float] = field(default_factory=list)
+
+
+def spawn_positions(testbed, trials: int, seed: int = 0) -> list[tuple[float, float]]:
+    """``trials`` base positions (x, y) [m] uniform in the spawn domain (seeded)."""
+    rng = np.random.default_rng(seed)
+    return [
+        (
+            round(float(rng.uniform(*testbed.spawn.x)), 4),
+            round(float(rng.uniform(*testbed.spawn.y)), 4),
+        )
+        for _ in range(trials)
+    ]
+
+
+def run_trial(config: str, sequence: str, base_xy) -> Trial:
+    from cwbp_planner.pipeline import plan
+
+    seq = load_sequence(sequence)
+    t0 = time.perf_counter()
+    result = plan(seq.testbed, seq, base_xy, None, config)
+    elapsed = time.perf_counter() - t0
+    p, rep = result.plan, result.report
+    return Trial(
+        config=config,
+        sequence=sequence,
+        base_xy=tuple(base_xy),
+        feasible=p.feasibility.feasible,
+        reason=p.feasibility.reason,
+        solve_time=elapsed,
+        stage_times=dict(p.solve_times),
+        t=p.t.tolist(),
+        min_distance=[] if rep is None else rep.min_distance.tolist(),
+        joint_margin=[] if rep is None else rep.joint_margin.tolist(),
+    )
+
+
+def cell(trials: list[Trial]) -> str:
+    """A Table I cell: ``k/n (mean (std))`` over the successful trials' times [s]."""
+    ok = [t.solve_time for t in trials if t.feasible]
+    head = f"{len(ok)}/{len(trials)}"
+    if not ok:
+        return head
+    if len(ok) == 1:
+        return f"{head} ({ok[0]:.0f})"
+    return f"{head} ({np.mean(ok):.0f} ({np.std(ok, ddof=1):.0f}))"
+
+
+def markdown_table(trials: list[Trial], configs: list[str], sequences: list[str]) -> str:
+    lines = ["| pipeline | " + " | ".join(sequences) + " |", "|---|" + "---|" * len(sequences)]
+    for c in configs:
+        row = [cell([t for t in trials if t.config == c and t.sequence == s]) for s in sequences]
+        lines.append(f"| {c} (here) | " + " | ".join(row) + " |")
+        paper = [PAPER_TABLE1.get(c, {}).get(s, "0/10") for s in sequences]
+        lines.append(f"| {c} (paper) | " + " | ".join(paper) + " |")
+    return "\n".join(lines)
+
+
+def margin_plot(trials: list[Trial], out: Path) -> None:
+    """Fig. 5: smallest joint-limit margin and smallest signed distance over time, each
+    feasible trial of each sequence one line."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ok = [t for t in trials if t.feasible and t.t]
+    seqs = sorted({t.sequence for t in ok})
+    fig, axes = plt.subplots(
+        2, max(1, len(seqs)), figsize=(4.5 * max(1, len(seqs)), 6), squeeze=False, sharex="col"
+    )
+    for j, s in enumerate(seqs):
+        for t in (x for x in ok if x.sequence == s):
+            axes[0, j].plot(t.t, t.joint_margin, lw=1, alpha=0.8, label=t.config)
+            axes[1, j].plot(t.t, 100 * np.asarray(t.min_distance), lw=1, alpha=0.8)
+        axes[0, j].set_title(s, fontsize=9)
+        axes[1, j].axhline(0.0, color="k", lw=0.8)
+        axes[1, j].set_xlabel("time [s]")
+    axes[0, 0].set_ylabel("min joint-limit margin [rad]")
+    axes[1, 0].set_ylabel("min signed distance [cm]")
+    if seqs:
+        axes[0, 0].legend(fontsize=7)
+    fig.suptitle("Safety margins of feasible plans (paper Fig. 5)")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
+def run_benchmark(
+    *,
+    testbeds: list[str] | None,
+    sequences: list[str] | None,
+    trials: int,
+    configs: list[str],
+    out: Path,
+    seed: int = 0,
+    progress: bool = True,
+) -> list[Trial]:
+    """Run every (config, sequence, position) and write the table, JSON and Fig. 5."""
+    names = sequences or list_sequences()
+    if testbeds:
+        names = [s for s in names if load_sequence(s).testbed in testbeds]
+    jobs = []
+    for s in names:
+        tb = load_testbed(load_sequence(s).testbed)
+        jobs += [(c, s, xy) for xy in spawn_positions(tb, trials, seed) for c in configs]
+    out.mkdir(parents=True, exist_ok=True)
+    results: list[Trial] = []
+    bar = tqdm(jobs, desc="benchmark", disable=not progress)
+    for c, s, xy in bar:
+        results.append(run_trial(c, s, xy))
+        bar.set_postfix(ok=sum(t.feasible for t in results), done=len(results))
+        (out / "table1.json").write_text(json.dumps([r.__dict__ for r in results]))
+    (out / "table1.md").write_text(markdown_table(results, configs, names) + "\n")
+    margin_plot(results, out / "fig5_margins.png")
+    return results

@@ -1,0 +1,109 @@
+"""Pipeline glue: Table I configurations, Stage-3 inputs from the registry, the linear
+baseline guide, build targets, benchmark tables; one full plan (slow)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("crocoddyl")
+pytest.importorskip("casadi")
+
+import coal
+
+from cwbp_gym.errors import CwbpError
+from cwbp_gym.registry import list_sequences, load_sequence, load_testbed
+from cwbp_planner import benchmark, pipeline
+from cwbp_planner.jobs import registry_targets
+
+
+def test_configs_cover_table1_and_unknown_names_are_refused():
+    assert set(pipeline.PIPELINE_CONFIGS) == {
+        "full",
+        "no-knee",
+        "lin-interp",
+        "no-stage2",
+        "no-dyn-pass",
+    }
+    assert not pipeline.pipeline_config("no-knee").guide.use_knees
+    assert not pipeline.pipeline_config("no-stage2").guide.stage2
+    assert not pipeline.pipeline_config("no-dyn-pass").stage3.dynamic_pass
+    with pytest.raises(CwbpError, match="valid"):
+        pipeline.pipeline_config("fastest")
+
+
+def test_stage3_phases_follow_the_sequence_and_move_start_contacts_with_the_spawn():
+    seq = load_sequence("hole_step_over")
+    tb = load_testbed(seq.testbed)
+    shift = np.array([0.03, -0.02, 0.0])
+    phases = pipeline.stage3_phases(tb, seq, shift)
+    assert [p.duration for p in phases] == [p.duration for p in seq.phases]
+    for p, ref in zip(phases, seq.phases, strict=True):
+        for c, r in zip(p.contacts, ref.contacts, strict=True):
+            expected = np.asarray(r.position) + (shift if r.from_start else 0.0)
+            np.testing.assert_allclose(c.position, expected)
+            np.testing.assert_allclose(c.rotation[:, 2], r.normal)  # z axis = normal
+
+
+@pytest.mark.parametrize("testbed", ["Hole", "ObstructedHole", "TiltedStairs"])
+def test_environment_obstacles_match_the_registry_geometry(testbed):
+    tb = load_testbed(testbed)
+    request = coal.DistanceRequest()
+    request.enable_signed_distance = True
+    probe = coal.Sphere(1e-3)
+    for obs, env in zip(tb.obstacles, pipeline.environment_obstacles(tb), strict=True):
+        centre = np.asarray(obs.vertices).mean(axis=0)  # inside the convex obstacle
+        res = coal.DistanceResult()
+        coal.distance(
+            env.shape, coal.Transform3s(), probe, coal.Transform3s(np.eye(3), centre), request, res
+        )
+        assert res.min_distance < 0.0
+        outside = centre + 0.5 * np.asarray(obs.A)[0]  # beyond one face
+        depth = float(np.max(np.asarray(obs.A) @ outside - np.asarray(obs.b)))
+        res = coal.DistanceResult()
+        coal.distance(
+            env.shape, coal.Transform3s(), probe, coal.Transform3s(np.eye(3), outside), request, res
+        )
+        assert res.min_distance >= depth - 1e-3 - 1e-6  # at least the halfspace distance
+
+
+def test_linear_guide_reaches_every_contact_target_at_phase_ends():
+    seq = load_sequence("obstructed_left_step")
+    tb = load_testbed(seq.testbed)
+    guide = pipeline.linear_guide(tb, seq, tb.start.base_xy)
+    ends = np.cumsum([p.duration for p in seq.phases])
+    for i, phase in enumerate(seq.phases[1:], start=1):
+        for c in phase.contacts:
+            if not c.from_start:
+                np.testing.assert_allclose(
+                    guide.evaluate(c.frame, ends[i - 1])[0], c.position, atol=1e-9
+                )
+
+
+def test_registry_targets_cover_every_sequence_with_its_spawn_domain():
+    targets = registry_targets()
+    assert sorted(t.sequence for t in targets) == sorted(list_sequences())
+    for t in targets:
+        tb = load_testbed(t.testbed)
+        assert t.spawn_domain == (tuple(tb.spawn.x), tuple(tb.spawn.y))
+        assert len(t.testbed_hash) == 64
+
+
+def test_benchmark_cells_and_table_layout():
+    trials = [
+        benchmark.Trial(
+            config="full", sequence="s", base_xy=(0, 0), feasible=ok, reason="", solve_time=t
+        )
+        for ok, t in [(True, 10.0), (True, 14.0), (False, 99.0)]
+    ]
+    assert benchmark.cell(trials) == "2/3 (12 (3))"
+    assert benchmark.cell(trials[2:]) == "0/1"
+    table = benchmark.markdown_table(trials, ["full"], ["s"])
+    assert "| full (here) | 2/3 (12 (3)) |" in table and "| full (paper) |" in table
+
+
+@pytest.mark.slow
+def test_full_pipeline_plans_obstructed_left_step_feasibly():
+    result = pipeline.plan("ObstructedHole", "obstructed_left_step", (0.0, 0.0), None, "full")
+    assert result.plan.feasibility.feasible, result.plan.feasibility.reason
+    assert {"stage1", "stage2", "stage3"} <= set(result.plan.solve_times)
