@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
-from math import comb
 
 import numpy as np
 
@@ -37,14 +36,9 @@ class FrameReference:
 
     def evaluate(self, t: np.ndarray | float) -> np.ndarray:
         """Positions at times `t` (clamped to the curve's span): (len(t), 3) [m]."""
-        t = np.atleast_1d(np.asarray(t, dtype=float))
-        cp, ts = self.control_points, self.segment_times
-        deg = cp.shape[1] - 1
-        seg = np.clip(np.searchsorted(ts, t, side="right") - 1, 0, len(ts) - 2)
-        s = np.clip((t - ts[seg]) / (ts[seg + 1] - ts[seg]), 0.0, 1.0)[:, None]  # (n, 1)
-        j = np.arange(deg + 1)[None, :]
-        basis = np.array([comb(deg, k) for k in range(deg + 1)]) * s**j * (1 - s) ** (deg - j)
-        return np.einsum("nj,njk->nk", basis, cp[seg])
+        from cwbp_gym import bezier
+
+        return bezier.evaluate(self.control_points, self.segment_times, t)
 
 
 @dataclass(frozen=True, kw_only=True)
