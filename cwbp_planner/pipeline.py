@@ -218,17 +218,31 @@ def _contact_arrays(phases) -> tuple[np.ndarray, np.ndarray]:
     return active, normals
 
 
+def _provenance(tb, seq, base_xy) -> dict:
+    """Plan fields known before planning (the build driver stamps the job-spec ones)."""
+    return {
+        "job_id": "0" * 16,
+        "spec_hash": "",
+        "job_spec": "{}",
+        "testbed": tb.name,
+        "sequence": seq.name,
+        "knee_style": seq.knee_style,
+        "initial_base_xy": np.asarray(base_xy, float),
+        "seed": 0,
+        "plan_kind": "dynamic",
+    }
+
+
 def _plan_from(tb, seq, base_xy, guide, phases, result, report, ctx, times, iters) -> Plan:
     nq = ctx.model.nq
     data = ctx.model.createData()
     com = np.array([pin.centerOfMass(ctx.model, data, x[:nq]) for x in result.xs])
     active, normals = _contact_arrays(phases)
     forces = {}
-    for j, ee in enumerate(END_EFFECTORS):
+    for ee in END_EFFECTORS:
         dim = 6 if ee in g1.FOOT_FRAMES else 3
         f = report.forces.get(ee, np.zeros((len(result.us), 6)))
         forces[ee] = np.ascontiguousarray(f[:, :dim])
-        del j
     feas = Feasibility(
         feasible=report.feasible,
         reason="" if report.feasible else report.reason,
@@ -239,15 +253,7 @@ def _plan_from(tb, seq, base_xy, guide, phases, result, report, ctx, times, iter
         friction_cone_violation=report.cone_violation,
     )
     return Plan(
-        job_id="0" * 16,
-        spec_hash="",
-        job_spec="{}",
-        testbed=tb.name,
-        sequence=seq.name,
-        knee_style=seq.knee_style,
-        initial_base_xy=np.asarray(base_xy, float),
-        seed=0,
-        plan_kind="dynamic",
+        **_provenance(tb, seq, base_xy),
         t=result.t,
         q=result.xs[:, :nq],
         v=result.xs[:, nq:],
@@ -272,15 +278,7 @@ def _failed_plan(tb, seq, base_xy, reason: str, elapsed: float) -> Plan:
     q0, _ = start_pose(tb, base_xy)
     n_ph = len(seq.phases)
     return Plan(
-        job_id="0" * 16,
-        spec_hash="",
-        job_spec="{}",
-        testbed=tb.name,
-        sequence=seq.name,
-        knee_style=seq.knee_style,
-        initial_base_xy=np.asarray(base_xy, float),
-        seed=0,
-        plan_kind="dynamic",
+        **_provenance(tb, seq, base_xy),
         t=np.array([0.0]),
         q=q0[None],
         v=np.zeros((1, len(q0) - 1)),
