@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import os
 import time
 from pathlib import Path
@@ -104,7 +105,7 @@ def train(argv: list[str] | None = None) -> Path:
         clip_range=0.2, ent_coef=args.ent_coef, max_grad_norm=1.0, seed=args.seed,
         tensorboard_log=str(args.out / "tb"), device=args.device, verbose=args.verbose,
         policy_kwargs={"net_arch": {"pi": _dims(args.actor), "vf": _dims(args.critic)},
-                       "activation_fn": torch.nn.ELU, "log_std_init": 0.0},
+                       "activation_fn": torch.nn.ELU, "log_std_init": math.log(args.init_std)},
     )  # fmt: skip
     every = max(1, args.checkpoint_every // args.n_envs)  # SB3 counts calls, not env steps
     callbacks = [CheckpointCallback(every, str(args.out / "checkpoints"), name_prefix="ppo")]
@@ -140,6 +141,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--n-epochs", type=int, default=5, help="PPO epochs per rollout (5)")
     ap.add_argument("--learning-rate", type=float, default=3e-4, help="Adam step (3e-4)")
     ap.add_argument("--ent-coef", type=float, default=0.005, help="entropy bonus (0.005)")
+    ap.add_argument("--init-std", type=float, default=0.3,
+                    help="initial action noise std (0.3; see rsl_rl_ppo.toml)")  # fmt: skip
     ap.add_argument("--actor", default="1024,512,256", help="actor hidden sizes (paper)")
     ap.add_argument("--critic", default="2048,1024,512", help="critic hidden sizes (paper)")
     ap.add_argument("--checkpoint-every", type=int, default=100_000, help="env steps (1e5)")

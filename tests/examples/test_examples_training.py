@@ -91,3 +91,10 @@ def test_checkpoints_evaluate_and_other_sizes_are_refused(library, train_dataset
         assert rep["episodes"] == 1 and rep["policy"] == str(ckpt)
         with pytest.raises(CheckpointError, match=r"size 454.*has size 362"):
             evaluate(HOLE, ckpt, episodes=1, dataset=train_dataset, config=SHORTER)
+
+
+@pytest.mark.slow
+def test_sb3_subprocess_workers(train_dataset, tmp_path) -> None:
+    """The script's default vector env: one forkserver worker per env."""
+    path = sb3_run(HOLE, train_dataset, tmp_path, "--vec", "subproc")
+    assert path.exists()
