@@ -38,9 +38,9 @@ def plot(curve: Path, out: Path, label: str = "") -> Path:
     twin.plot(steps, col["eval_episode_time"], "s:", color="C3", label="episode length [s]")
     twin.set_ylabel("mean evaluation episode [s]", color="C3")
     hours = col["wall_s"][-1] / 3600
-    fig.suptitle(f"{label + ': ' if label else ''}{steps[-1]:.2g} env steps "
-                 f"({hours:.2g} h wall), {steps[-1] / 2e8:.2%} of the paper's 2e8",
-                 fontsize=10)  # fmt: skip
+    length = (f"{steps[-1]:.2g} env steps ({hours:.2g} h wall): {steps[-1] / 2e8:.2%} of the "
+              "paper's 2e8")  # fmt: skip
+    fig.suptitle(f"{label}\n{length}" if label else length, fontsize=9)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
