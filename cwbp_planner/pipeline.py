@@ -190,8 +190,8 @@ def plan(
     )
     result = solve_stage3(problem, cfg.stage3, ctx)
     times["stage3"] = time.perf_counter() - t1
-    for name, st in result.passes.items():
-        times[f"stage3_{name}"], iters[f"stage3_{name}"] = st.solve_time, st.iterations
+    for name, st in result.passes.items():  # pass times are inside "stage3"
+        iters[f"stage3_{name}"] = st.iterations
     report = check_plan(
         ctx,
         problem,

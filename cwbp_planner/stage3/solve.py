@@ -29,6 +29,8 @@ class PassStats:
     solve_time: float = 0.0  # [s]
     kkt: float = float("nan")
     constraint_norm: float = float("nan")
+    gap_norm: float = float("nan")  # dynamics gaps left by the multiple-shooting solve
+    rejected: bool = False  # pass 2 ended with larger gaps than pass 1: pass 1 is kept
     collision_constraints: int = 0
 
 
@@ -77,6 +79,7 @@ def _run(solver, xs, us, max_iter: int, stats: PassStats) -> None:
     stats.solve_time = time.perf_counter() - t0
     stats.iterations = int(solver.iter)
     stats.kkt, stats.constraint_norm = float(solver.KKT), float(solver.constraint_norm)
+    stats.gap_norm = float(solver.gap_norm)
 
 
 def active_collision_pairs(
@@ -149,7 +152,14 @@ def solve_stage3(
             shooting = build_shooting_problem(ctx, cfg2, problem, ts, active)
             solver = _solver(shooting, cfg)
             _run(solver, xs, us, cfg.max_iter_pass2, stats)
-            xs, us = [np.array(x) for x in solver.xs], [np.array(u) for u in solver.us]
+            gap1 = passes["pass1"].gap_norm if "pass1" in passes else np.inf
+            # CSQP can leave pass 2 far from dynamically consistent when the collision
+            # constraints fight the guides; then the pass-1 plan (whose verdict the
+            # independent check still gives) is the better one to return.
+            if stats.gap_norm > max(100.0 * gap1, 1.0):
+                stats.rejected = True
+            else:
+                xs, us = [np.array(x) for x in solver.xs], [np.array(u) for u in solver.us]
 
     frames = sorted({c.frame for p in problem.phases for c in p.contacts})
     return Stage3Result(
