@@ -111,8 +111,11 @@ def main(argv: list[str] | None = None) -> int:
         out_dir=out / "evaluation",
         videos=1,
     )
-    keys = [k for k in ("success_rate", "falls", "mean_episode_length") if k in report]
-    print("   " + ", ".join(f"{k}: {report[k]}" for k in keys))
+    print(
+        f"   traversal rate {report['traversal_rate']:.2f} ({report['successes']}/"
+        f"{args.episodes}), falls {report['falls']}, mean episode "
+        f"{report['mean_episode_time']:.2f} s; report {report['report_path']}"
+    )
     print(f"== done in {time.perf_counter() - t0:.0f} s; everything is in {out.resolve()}:")
     for p in sorted(out.rglob("*")):
         if p.is_file():

@@ -116,5 +116,7 @@ def test_clear_errors_for_bad_input(tmp_path: Path, capsys) -> None:
     targets = tmp_path / "t.json"
     targets.write_text("[]")
     rc = main(["build-dataset", "--targets", str(targets), "--out",
-               str(tmp_path / "x-v1.h5"), "--executor", "serial"])
-    assert rc == 2 and "has not been written yet" in capsys.readouterr().err
+               str(tmp_path / "x-v1.h5"), "--executor", "serial",
+               "--job-fn", "cwbp_planner.no_such_module:run_job"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "no_such_module" in err and "Traceback" not in err
