@@ -86,8 +86,10 @@ def test_targets_resolution(tmp_path: Path) -> None:
     assert len(resolve_targets(["TiltedStairs"], path)) == 1
     with pytest.raises(CwbpError, match="unknown testbed"):
         resolve_targets(["Atlantis"], path)
-    with pytest.raises(CwbpError, match="--targets"):
-        resolve_targets(None, None)  # registry not wired yet: says what to do instead
+    from cwbp_gym.registry import list_sequences
+
+    registry = resolve_targets(None, None)  # no file: every sequence of the registry
+    assert sorted(t.sequence for t in registry) == sorted(list_sequences())
 
 
 def test_ray_executor_needs_ray() -> None:
