@@ -1,9 +1,9 @@
-"""The main job (``make run``): the whole story on one obstructed-hole sequence.
+"""The main job (``make run``): the whole story on one confined-space sequence.
 
 1. render the testbed with the sequence's contact targets;
-2. plan ``obstructed_left_step`` from the nominal start with ``cwbp-planner build-dataset``
+2. plan ``hole_step_over`` from the nominal start with ``cwbp-planner build-dataset``
    (Stages 1-3) into a one-plan dataset, and draw its kinematic guide;
-3. make ``G1ConfinedTrack-ObstructedHole-v0`` on that dataset, replay the plan with zero
+3. make ``G1ConfinedTrack-Hole-v0`` on that dataset, replay the plan with zero
    residual (video + tracking-error plot) and evaluate the zero-residual policy;
 4. print where everything went.
 
