@@ -17,11 +17,10 @@ import json
 import time
 from pathlib import Path
 
-TESTBED, SEQUENCE, ENV_ID = (
-    "ObstructedHole",
-    "obstructed_left_step",
-    "G1ConfinedTrack-ObstructedHole-v0",
-)
+# The Hole's step-over: the sequence whose plan currently passes the feasibility check from
+# the nominal start (the obstructed-hole plans do not yet; see the issue notes), and the
+# env only serves feasible plans.
+TESTBED, SEQUENCE, ENV_ID = "Hole", "hole_step_over", "G1ConfinedTrack-Hole-v0"
 
 
 def _step(text: str) -> float:
