@@ -76,7 +76,9 @@ def _physics(plan: Plan, meta: DatasetMeta) -> list[str]:
     nn = np.linalg.norm(plan.contact_normals, axis=2)
     if np.abs(nn[act] - 1).max(initial=0) > TOL or np.abs(nn[~act]).max(initial=0) > 0:
         bad.append("contact normals not unit where active or not zero where inactive")
-    if plan.contact_forces is not None:
+    # Force checks hold plans to their verdict: a plan stored as infeasible may violate
+    # them (its reason says how); one stored as feasible may not.
+    if plan.contact_forces is not None and plan.feasibility.feasible:
         knot_act = act[plan.phase_index[:-1]]  # (T-1, n_ee)
         for j, ee in enumerate(meta.layout.end_effectors):
             f = plan.contact_forces[ee]

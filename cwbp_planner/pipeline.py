@@ -336,3 +336,27 @@ def run_job(spec) -> Plan:
     """Plan one job spec (`cwbp_planner.jobs.JobSpec`)."""
     name = json.loads(spec.planner_config).get("name", "full")
     return plan(spec.testbed, spec.sequence, spec.initial_base_xy, spec.knee_style, name).plan
+
+
+def dynamics_defect(plan: Plan, meta) -> float:
+    """``cwbp-planner validate`` hook: the plan's dynamics defect recomputed with the robot
+    model (contact-constrained forward dynamics of `cwbp_planner.feasibility`)."""
+    from cwbp_gym.robot.pinocchio_model import build_pinocchio_model
+    from cwbp_planner.feasibility import contact_dynamics
+
+    if plan.tau is None or len(plan.t) < 2:
+        return float("nan")
+    model = build_pinocchio_model()
+    data = model.createData()
+    gains = meta.planner_config.get("stage3", {}).get("contact_gains", [0.0, 50.0])
+    kd, ees = float(gains[1]), meta.layout.end_effectors
+    worst = 0.0
+    for k in range(len(plan.t) - 1):
+        dt = plan.t[k + 1] - plan.t[k]
+        frames = [ee for j, ee in enumerate(ees) if plan.active_contacts[plan.phase_index[k], j]]
+        a, _ = contact_dynamics(model, data, plan.q[k], plan.v[k], plan.tau[k], frames, kd)
+        v_next = plan.v[k] + dt * a
+        q_next = pin.integrate(model, plan.q[k], dt * v_next)
+        err = np.concatenate([pin.difference(model, q_next, plan.q[k + 1]), plan.v[k + 1] - v_next])
+        worst = max(worst, float(np.abs(err).max()))
+    return worst
