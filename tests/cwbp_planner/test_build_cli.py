@@ -65,7 +65,7 @@ def test_info_table(tmp_path: Path, capsys) -> None:
 def test_validate_passes_good_files_and_flags_bad_ones(tmp_path: Path, capsys) -> None:
     out = build(tmp_path, "val-v1", 1)
     assert main(["validate", str(out)]) == 0
-    assert "dynamics defect not recomputed" in capsys.readouterr().out
+    assert "OK (4 plans checked, 0 problems)" in capsys.readouterr().out
     ds = load_dataset(out, feasible=None)
     plan = ds[0]
     lying = dataclasses.replace(plan, feasibility=dataclasses.replace(
