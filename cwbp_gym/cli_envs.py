@@ -7,13 +7,11 @@ subcommand runs. ``python -m cwbp_gym.cli_envs replay ...`` works without ``cli.
 from __future__ import annotations
 
 import argparse
-import sys
-from collections.abc import Sequence
 from pathlib import Path
 
 from cwbp_gym.errors import CwbpError
 
-__all__ = ["main", "register", "replay", "write_video"]
+__all__ = ["register", "replay", "write_video"]
 
 
 def _run_list(args: argparse.Namespace) -> int:
@@ -165,17 +163,3 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--height", type=int, default=480, help="frame height [px] (480)")
     p.set_defaults(func=_run_replay)
 
-
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="cwbp-gym")
-    register(parser.add_subparsers(dest="command", metavar="COMMAND", required=True))
-    args = parser.parse_args(argv)
-    try:
-        return int(args.func(args))
-    except CwbpError as exc:
-        print(f"cwbp-gym {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -6,11 +6,11 @@ import argparse
 
 import pytest
 
-from cwbp_gym import cli_envs
+from cwbp_gym import cli, cli_envs
 
 
 def test_list(capsys) -> None:
-    assert cli_envs.main(["list"]) == 0
+    assert cli.main(["list"]) == 0
     out = capsys.readouterr().out
     assert "G1ConfinedTrack-ObstructedHole-v0" in out and "cwbp-g1-v1" in out
 
@@ -25,7 +25,7 @@ def test_register_adds_subcommands() -> None:
 def test_replay_writes_video_and_plot(dev_dataset, tmp_path, capsys) -> None:
     out = tmp_path / "plan.mp4"
     try:
-        code = cli_envs.main(["replay", "--env", "G1ConfinedTrack-TiltedStairs-v0", "--plan",
+        code = cli.main(["replay", "--env", "G1ConfinedTrack-TiltedStairs-v0", "--plan",
                               "1", "--dataset", str(dev_dataset), "--out", str(out), "--steps",
                               "4", "--width", "160", "--height", "120"])  # fmt: skip
     except Exception as exc:  # no OpenGL backend on this machine
