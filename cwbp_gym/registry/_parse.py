@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import math
-import sys
+import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -12,11 +12,6 @@ from typing import Any
 import numpy as np
 
 from cwbp_gym.errors import RegistryError
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - Python 3.10 needs the `tomli` backport
-    import tomli as tomllib
 
 _MISSING = object()
 
