@@ -24,10 +24,11 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from cwbp_gym.dataset import Feasibility, FrameReference, Plan, RobotLayout
+from cwbp_gym.dataset import Feasibility, FrameReference, Plan
 from cwbp_gym.errors import CwbpError, PlanInfeasible
 from cwbp_gym.registry import FLOOR, Sequence, Testbed, load_sequence, load_testbed
 from cwbp_gym.robot import g1
+from cwbp_gym.robot.layout import END_EFFECTORS, dataset_layout
 from cwbp_planner.feasibility import FeasibilityReport, check_plan
 from cwbp_planner.guide import KinematicGuide
 from cwbp_planner.initialisation import schedule_reference
@@ -42,8 +43,6 @@ from cwbp_planner.stage3 import (
     SurfaceContact,
     solve_stage3,
 )
-
-END_EFFECTORS = ("left_foot", "right_foot", "left_palm", "right_palm")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -177,7 +176,8 @@ def plan(
     q0, _ = start_pose(tb, base_xy)
     shift = np.array([*(base_xy - np.asarray(tb.start.base_xy)), 0.0])
     phases = stage3_phases(tb, seq, shift)
-    ctx = RobotContext.build(environment_obstacles(tb))
+    obstacles = environment_obstacles(tb)
+    ctx = RobotContext.build(obstacles)
     t1 = time.perf_counter()
     reference, _, _ = schedule_reference(ctx.model, q0, phases, guide.positions)
     problem = Stage3Problem(
@@ -185,7 +185,7 @@ def plan(
         x0=np.concatenate([q0, np.zeros(ctx.model.nv)]),
         frame_reference=guide.positions,
         state_reference=reference,
-        obstacles=environment_obstacles(tb),
+        obstacles=obstacles,
         tracked_frames=tuple(guide.control_points),
     )
     result = solve_stage3(problem, cfg.stage3, ctx)
@@ -306,27 +306,11 @@ def _failed_plan(tb, seq, base_xy, reason: str, elapsed: float) -> Plan:
 # --- cwbp-planner build-dataset plug-in ------------------------------------------------
 
 
-def robot_layout() -> RobotLayout:
-    specs = g1.joint_specs()
-    joints = g1.actuated_joints()
-    return RobotLayout(
-        nq=7 + len(joints),
-        nv=6 + len(joints),
-        nu=len(joints),
-        joint_names=joints,
-        end_effectors=END_EFFECTORS,
-        contact_dims=(6, 6, 3, 3),
-        planning_frames=FRAMES,
-        joint_position_limits=tuple((specs[j].lower, specs[j].upper) for j in joints),
-        torque_limits=tuple(specs[j].effort for j in joints),
-    )
-
-
 def describe_planner(config: str = "full"):
     from cwbp_planner.jobs import PlannerDescription
 
     return PlannerDescription(
-        layout=robot_layout(),
+        layout=dataset_layout(),
         robot_model_hash=g1.model_hash(),
         planner_config=pipeline_config(config).to_dict(),
     )

@@ -40,29 +40,19 @@ from cwbp_gym.registry import (
     load_testbed,
 )
 from cwbp_gym.robot import g1
+from cwbp_gym.robot.layout import END_EFFECTORS, dataset_layout
 from cwbp_gym.robot.mujoco_model import build_mujoco_model, standing_qpos
 from cwbp_gym.robot.state import mj_to_pin_qpos
 
 __all__ = ["DEV_NAME", "dev_layout", "standing_plan", "write_dev_dataset"]
 
 DEV_NAME = "cwbp-g1-dev-v1"
-EES = ("left_foot", "right_foot", "left_palm", "right_palm")
+EES = END_EFFECTORS
 
 
 def dev_layout(locked: tuple[str, ...] = g1.DEFAULT_LOCKED_JOINTS) -> RobotLayout:
-    """The G1's dataset layout (nq = 34, nv = 33, nu = 27 by default)."""
-    joints, specs = g1.actuated_joints(locked), g1.joint_specs()
-    return RobotLayout(
-        nq=7 + len(joints),
-        nv=6 + len(joints),
-        nu=len(joints),
-        joint_names=joints,
-        end_effectors=EES,
-        contact_dims=(6, 6, 3, 3),
-        planning_frames=tuple(g1.PLANNING_FRAMES),
-        joint_position_limits=tuple((specs[j].lower, specs[j].upper) for j in joints),
-        torque_limits=tuple(specs[j].effort for j in joints),
-    )
+    """The G1's dataset layout (`cwbp_gym.robot.layout.dataset_layout`)."""
+    return dataset_layout(locked)
 
 
 def standing_plan(
