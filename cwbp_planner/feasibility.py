@@ -13,7 +13,10 @@ report:
   ``f_n ≥ 0`` and, for feet, the centre of pressure inside the sole rectangle (violation
   ≤ ``CONE_TOL``);
 * the largest penetration over every refined self-collision pair and every robot–obstacle
-  pair (contact primitives against the obstacle they touch are exempt) ≤ 2.5 cm.
+  pair ≤ 2.5 cm. A contact frame's primitives are exempt against the obstacle they touch
+  while touching it, and within `CONTACT_TRANSITION` of that contact may overlap it by
+  their `contact_depth` (the palm sphere is centred on the palm frame, so touching needs
+  that overlap); penetration is then measured for the contact point, not the sphere.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ import numpy as np
 import pinocchio as pin
 
 from cwbp_gym.robot import g1
-from cwbp_planner.stage3.problem import FOOT_HALF_SIZE, RobotContext, Stage3Problem, exempt_pairs
+from cwbp_planner.stage3.problem import FOOT_HALF_SIZE, RobotContext, Stage3Problem, pair_allowances
 from cwbp_planner.stage3.solve import pair_distances
 
 DEFECT_TOL = 1e-3
@@ -147,10 +150,11 @@ def check_plan(
     min_d = np.full(len(t), np.inf)
     all_pairs = ctx.self_pairs + [pid for pid, _, _ in ctx.env_pairs]
     for k, tk in enumerate(t):
-        exempt = exempt_pairs(ctx, problem.phases[problem.phase_at(tk)])
-        ids = [p for p in all_pairs if p not in exempt]
+        allow = pair_allowances(ctx, problem.phases, tk)
+        ids = [p for p in all_pairs if allow.get(p, 0.0) < np.inf]
         if ids:
-            min_d[k] = pair_distances(ctx, xs[k, :nq], ids).min()
+            slack = np.array([allow.get(p, 0.0) for p in ids])
+            min_d[k] = (pair_distances(ctx, xs[k, :nq], ids) + slack).min()
     penetration = float(max(0.0, -min_d.min()))
 
     checks = [

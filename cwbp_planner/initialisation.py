@@ -6,7 +6,10 @@ contact in both phase i-1 and phase i on their targets (feet also at their surfa
 orientation), places the free frames at their guide positions, and puts the centre of
 mass over the feet that support both phases (quasi-static balance at lift-off). Within
 phase i the reference moves from boundary i to boundary i+1 along the configuration
-manifold (``pinocchio.interpolate``).
+manifold (``pinocchio.interpolate``) through key postures at interior times about
+``sample_spacing`` apart (at least the midpoint), each solved from the previous one:
+with only the midpoint of a 3 s phase the interpolation cut the swing foot's corner
+through the sill the guide steps over.
 """
 
 from __future__ import annotations
@@ -29,6 +32,38 @@ class IKTask:
     rotations: Mapping[str, np.ndarray]
     com_xy: np.ndarray | None = None  # (2,) [m]
     com_weight: float = 10.0
+    rotation_weight: float = 100.0  # [1/rad²]
+
+
+@dataclass(frozen=True, kw_only=True)
+class IKCollisions:
+    """Collision avoidance in IK: geometry pairs kept at ``d >= lower`` by a one-sided
+    penalty (rows only for pairs below ``lower + buffer``)."""
+
+    geometry: object  # pinocchio.GeometryModel
+    pair_ids: tuple[int, ...]
+    lower: np.ndarray  # (len(pair_ids),) [m]
+    weight: float = 1e3  # [1/m²]
+    buffer: float = 0.01  # [m]
+    screen: float = 0.15  # pairs farther than this [m] when (re)screened are skipped
+
+    def objects(self, idx) -> list[tuple]:
+        g = self.geometry
+        out = []
+        for i in idx:
+            pair = g.collisionPairs[self.pair_ids[i]]
+            out.append((g.geometryObjects[pair.first], g.geometryObjects[pair.second]))
+        return out
+
+
+def _collision_rows(model, data, col: IKCollisions, kept, objects):
+    from cwbp_planner.stage3.collision_residual import distances_and_jacobians
+
+    d, jac = distances_and_jacobians(model, data, col.geometry, objects)
+    target = col.lower[kept] + col.buffer
+    on = d < target
+    w = np.sqrt(col.weight)
+    return w * jac[on], w * (d[on] - target[on])
 
 
 def solve_ik(
@@ -40,21 +75,39 @@ def solve_ik(
     damping: float = 1e-3,
     posture_weight: float = 1e-2,
     tol: float = 1e-6,
+    collisions: IKCollisions | None = None,
 ) -> tuple[np.ndarray, float]:
     """Damped least-squares IK within joint limits. Returns ``(q (nq,), residual norm)``.
 
     Each iteration solves ``min Σ w_i ‖J_i dq + e_i‖² + posture_weight ‖dq_joints‖²
-    + damping ‖dq‖²`` and clamps joints to their limits.
+    + damping ‖dq‖²`` and clamps joints to their limits; with ``collisions``, the pairs
+    closer than their bound add rows ``√w (∂d/∂q dq + d − bound)``. Stops when the
+    residual falls below ``tol`` or changes by less than 1e-4 (relative) in an iteration.
     """
     data = model.createData()
     q = q_init.copy()
     lo, hi = model.lowerPositionLimit, model.upperPositionLimit
     ids = {f: model.getFrameId(f) for f in {*task.positions, *task.rotations}}
     err_norm = np.inf
-    for _ in range(iterations):
+    kept, objects = np.zeros(0, int), []
+    for it in range(iterations):
         pin.framesForwardKinematics(model, data, q)
         pin.computeJointJacobians(model, data, q)
         rows, errs = [], []
+        if collisions is not None and collisions.pair_ids:
+            if it % 20 == 0:
+                from cwbp_planner.stage3.collision_residual import distances_and_jacobians
+
+                all_idx = np.arange(len(collisions.pair_ids))
+                d, _ = distances_and_jacobians(
+                    model, data, collisions.geometry, collisions.objects(all_idx)
+                )
+                kept = np.flatnonzero(d < collisions.lower + collisions.screen)
+                objects = collisions.objects(kept)
+            if len(kept):
+                jr, er = _collision_rows(model, data, collisions, kept, objects)
+                rows.append(jr)
+                errs.append(er)
         for f, p in task.positions.items():
             w = np.sqrt(task.position_weights.get(f, 1.0))
             jac = pin.getFrameJacobian(model, data, ids[f], pin.LOCAL_WORLD_ALIGNED)[:3]
@@ -63,8 +116,9 @@ def solve_ik(
         for f, rot in task.rotations.items():
             jac = pin.getFrameJacobian(model, data, ids[f], pin.LOCAL_WORLD_ALIGNED)[3:]
             err = pin.log3(data.oMf[ids[f]].rotation @ np.asarray(rot).T)
-            rows.append(10.0 * jac)
-            errs.append(10.0 * err)
+            w = np.sqrt(task.rotation_weight)
+            rows.append(w * jac)
+            errs.append(w * err)
         if task.com_xy is not None:
             com = pin.centerOfMass(model, data, q)
             jcom = pin.jacobianCenterOfMass(model, data, q)
@@ -72,15 +126,44 @@ def solve_ik(
             rows.append(w * jcom[:2])
             errs.append(w * (com[:2] - task.com_xy))
         jac, err = np.vstack(rows), np.concatenate(errs)
-        err_norm = float(np.linalg.norm(err))
-        if err_norm < tol:
+        prev, err_norm = err_norm, float(np.linalg.norm(err))
+        if err_norm < tol or (it % 20 and abs(prev - err_norm) < 1e-4 * err_norm):
             break
-        reg = damping * np.eye(model.nv)
-        reg[6:, 6:] += posture_weight * np.eye(model.nv - 6)
-        dq = -np.linalg.solve(jac.T @ jac + reg, jac.T @ err)
+        dq = _bounded_step(jac, err, q[7:] - lo[7:], hi[7:] - q[7:], damping, posture_weight)
         q = pin.integrate(model, q, dq)
         q[7:] = np.clip(q[7:], lo[7:], hi[7:])
     return q, err_norm
+
+
+def _bounded_step(
+    jac: np.ndarray,
+    err: np.ndarray,
+    room_lo: np.ndarray,
+    room_hi: np.ndarray,
+    damping: float,
+    posture_weight: float,
+    max_step: float = 0.3,
+) -> np.ndarray:
+    """Damped Gauss-Newton step ``dq`` (nv,) with joints kept within their limits: a joint
+    whose step would leave ``[-room_lo, room_hi]`` moves to the limit and is fixed, and the
+    others are re-solved (a few active-set rounds; clamping alone stalls at limits). The
+    step is scaled to at most ``max_step`` [rad or m] per coordinate."""
+    nv = jac.shape[1]
+    reg = np.full(nv, damping)
+    reg[6:] += posture_weight
+    dq = np.zeros(nv)
+    free = np.ones(nv, bool)
+    for _ in range(4):
+        a = jac[:, free]
+        rhs = err + jac[:, ~free] @ dq[~free]
+        dq[free] = -np.linalg.solve(a.T @ a + np.diag(reg[free]), a.T @ rhs)
+        joints = dq[6:]
+        over = free[6:] & ((joints < -room_lo) | (joints > room_hi))
+        if not over.any():
+            break
+        joints[over] = np.clip(joints[over], -room_lo[over], room_hi[over])
+        free[6:][over] = False
+    return dq * min(1.0, max_step / max(np.abs(dq).max(), 1e-12))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -101,17 +184,20 @@ def boundary_posture(
     contacts: BoundaryContacts,
     guide: Mapping[str, np.ndarray],
     *,
-    free_weight: float = 0.1,
+    free_weight: float = 1.0,
     torso_weight: float = 0.05,
+    held_weight: float = 1e4,
+    collisions: IKCollisions | None = None,
 ) -> tuple[np.ndarray, float]:
     """IK posture at a phase boundary: held frames on target, free frames at the guide,
-    CoM over the held feet."""
+    CoM over the held feet. Weights order the terms: held contacts (``held_weight``) over
+    collision bounds (``IKCollisions.weight``) over CoM (10) over the guides."""
     positions, weights, rotations = {}, {}, {}
     for f, p in guide.items():
         positions[f] = np.asarray(p)
         weights[f] = torso_weight if f == "torso" else free_weight
     for f, (p, rot) in contacts.held.items():
-        positions[f], weights[f] = np.asarray(p), 100.0
+        positions[f], weights[f] = np.asarray(p), held_weight
         if f in g1.FOOT_FRAMES:
             rotations[f] = np.asarray(rot)
     task = IKTask(
@@ -119,25 +205,24 @@ def boundary_posture(
         position_weights=weights,
         rotations=rotations,
         com_xy=contacts.support_xy(),
+        rotation_weight=held_weight,
     )
-    return solve_ik(model, q_init, task)
+    return solve_ik(model, q_init, task, collisions=collisions)
 
 
 def interpolated_reference(
     model, boundary_times: np.ndarray, postures: list[np.ndarray]
 ) -> Callable[[float], np.ndarray]:
-    """State reference x(t) (nq + nv,): postures interpolated between boundaries, with the
-    finite-difference velocity of that interpolation."""
+    """State reference x(t) (nq + nv,): postures interpolated geodesically (constant
+    velocity) between consecutive key times, with that interpolation's velocity."""
     times = np.asarray(boundary_times, dtype=float)
 
     def reference(t: float) -> np.ndarray:
         i = int(np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2))
         span = times[i + 1] - times[i]
         s = float(np.clip((t - times[i]) / span, 0.0, 1.0))
-        smooth = 3 * s**2 - 2 * s**3  # zero velocity at the boundaries
-        q = pin.interpolate(model, postures[i], postures[i + 1], smooth)
-        dsmooth = (6 * s - 6 * s**2) / span
-        v = pin.difference(model, postures[i], postures[i + 1]) * dsmooth
+        q = pin.interpolate(model, postures[i], postures[i + 1], s)
+        v = pin.difference(model, postures[i], postures[i + 1]) / span
         return np.concatenate([q, v])
 
     return reference
@@ -149,14 +234,16 @@ def schedule_reference(
     phases,
     guide: Callable[[float], Mapping[str, np.ndarray]],
     *,
-    samples_per_phase: int = 2,
+    sample_spacing: float = 0.5,
+    collisions: Callable[[float], IKCollisions] | None = None,
 ) -> tuple[Callable[[float], np.ndarray], list[np.ndarray], float]:
     """IK reference of a contact schedule: key postures at every phase boundary (frames in
-    contact on both sides held, CoM over the shared feet) and at ``samples_per_phase - 1``
-    interior times of each phase (the phase's contacts held, CoM over its feet).
+    contact on both sides held, CoM over the shared feet) and at interior times of each
+    phase about ``sample_spacing`` [s] apart (the phase's contacts held, CoM over its feet).
 
-    ``phases``: sequence of `Stage3Phase`. Returns ``(x_ref(t), postures, worst IK
-    residual)``; the first posture is ``q0``.
+    ``phases``: sequence of `Stage3Phase`; ``collisions(t)``: the pairs to keep apart in
+    the posture at time ``t`` [s] (None: collisions ignored). Returns ``(x_ref(t),
+    postures, worst IK residual)``; the first posture is ``q0``.
     """
     times, postures, worst = [0.0], [np.asarray(q0, dtype=float)], 0.0
     start = 0.0
@@ -164,10 +251,15 @@ def schedule_reference(
         held_now = {
             c.frame: (np.asarray(c.position), np.asarray(c.rotation)) for c in phase.contacts
         }
-        for j in range(1, samples_per_phase):
-            t = start + phase.duration * j / samples_per_phase
+        samples = max(2, round(phase.duration / sample_spacing))
+        for j in range(1, samples):
+            t = start + phase.duration * j / samples
             q, err = boundary_posture(
-                model, postures[-1], BoundaryContacts(held=held_now), guide(t)
+                model,
+                postures[-1],
+                BoundaryContacts(held=held_now),
+                guide(t),
+                collisions=collisions(t) if collisions else None,
             )
             times.append(t), postures.append(q)
             worst = max(worst, err)
@@ -180,7 +272,13 @@ def schedule_reference(
         g = dict(guide(end))
         for f, (p, _) in held_now.items():
             g.setdefault(f, p)
-        q, err = boundary_posture(model, postures[-1], BoundaryContacts(held=held), g)
+        q, err = boundary_posture(
+            model,
+            postures[-1],
+            BoundaryContacts(held=held),
+            g,
+            collisions=collisions(end) if collisions else None,
+        )
         times.append(end), postures.append(q)
         worst = max(worst, err)
         start = end

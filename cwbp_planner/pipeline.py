@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import coal
@@ -31,7 +32,7 @@ from cwbp_gym.robot import g1
 from cwbp_gym.robot.layout import END_EFFECTORS, dataset_layout
 from cwbp_planner.feasibility import FeasibilityReport, check_plan
 from cwbp_planner.guide import KinematicGuide
-from cwbp_planner.initialisation import schedule_reference
+from cwbp_planner.initialisation import IKCollisions, schedule_reference
 from cwbp_planner.schedule import frame_schedules, start_pose
 from cwbp_planner.stage1 import FRAMES, GuideConfig
 from cwbp_planner.stage3 import (
@@ -43,6 +44,7 @@ from cwbp_planner.stage3 import (
     SurfaceContact,
     solve_stage3,
 )
+from cwbp_planner.stage3.problem import pair_allowances
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -107,6 +109,24 @@ def stage3_phases(
             )
         phases.append(Stage3Phase(duration=phase.duration, contacts=tuple(contacts)))
     return tuple(phases)
+
+
+def ik_collisions(ctx: RobotContext, cfg: Stage3Config, phases) -> Callable[[float], IKCollisions]:
+    """The collision pairs of the IK reference at time ``t`` [s]: Stage 3's self and
+    environment pairs with their bounds (margin less the contact allowances)."""
+    candidates: list[int] = []
+    if cfg.self_collision:
+        candidates += ctx.self_pairs
+    if cfg.environment_collision:
+        candidates += [pid for pid, _, _ in ctx.env_pairs]
+
+    def at(t: float) -> IKCollisions:
+        allow = pair_allowances(ctx, phases, t)
+        ids = tuple(p for p in candidates if allow.get(p, 0.0) < np.inf)
+        lower = np.array([cfg.collision_margin - allow.get(p, 0.0) for p in ids])
+        return IKCollisions(geometry=ctx.geometry, pair_ids=ids, lower=lower)
+
+    return at
 
 
 def linear_guide(testbed: Testbed, sequence: Sequence, base_xy) -> KinematicGuide:
@@ -179,7 +199,13 @@ def plan(
     obstacles = environment_obstacles(tb)
     ctx = RobotContext.build(obstacles)
     t1 = time.perf_counter()
-    reference, _, _ = schedule_reference(ctx.model, q0, phases, guide.positions)
+    reference, _, _ = schedule_reference(
+        ctx.model,
+        q0,
+        phases,
+        guide.positions,
+        collisions=ik_collisions(ctx, cfg.stage3, phases) if cfg.stage3.ik_collisions else None,
+    )
     problem = Stage3Problem(
         phases=phases,
         x0=np.concatenate([q0, np.zeros(ctx.model.nv)]),

@@ -55,6 +55,12 @@ class GuideConfig:
     w1: float = 1.0  # path length / derivative cost weight [1/(m² s)]
     accel_weight: float = 0.1  # acceleration energy relative to velocity energy [s²]
     w2: float = 1e-2  # RigL weight (cost units per log m⁴)
+    #: Knee-sole distance band [m] at every pair of knee/foot control points (None: off).
+    #: RigL alone (w2 = 0.01) let the distance collapse to 1-2 cm mid-swing on every
+    #: testbed, a guide no rigid shank can follow; raising w2 to 0.1 fixed some sequences
+    #: and made IPOPT fail on others. The band holds the 0.347 m standing shank and the
+    #: knee styles' 0.347-0.360 m within a few centimetres of ankle motion.
+    shank_band: tuple[float, float] | None = (0.30, 0.37)
     knee_goal_weight: float = 1e3  # soft (knee style) goal: weight of |P − goal|² [1/m²]
     use_knees: bool = True  # False: the "spline avoid env w/o knee" baseline
     stage2: bool = True  # False: the "w/o Stage 2" ablation
@@ -229,7 +235,7 @@ def _cost(problem: GuideProblem, cfg: GuideConfig):
     for f, k, goal in ch.soft_goals:
         cost += cfg.knee_goal_weight * ca.sumsqr(ch.points[f][k] - ca.DM(goal))
     g, lbg, ubg, zs, z0, lbz = [], [], [], [], [], []
-    if cfg.use_knees and cfg.w2 > 0:
+    if cfg.use_knees and (cfg.w2 > 0 or cfg.shank_band is not None):
         for side in ("left", "right"):
             kn, ft = f"{side}_knee", f"{side}_foot"
             pairs = sorted(
@@ -240,6 +246,13 @@ def _cost(problem: GuideProblem, cfg: GuideConfig):
                 }
             )
             d2 = ca.vertcat(*[ca.sumsqr(ch.points[kn][a] - ch.points[ft][b]) for a, b in pairs])
+            if cfg.shank_band is not None:
+                lo, hi = cfg.shank_band
+                g.append(d2)
+                lbg += [lo**2] * d2.numel()
+                ubg += [hi**2] * d2.numel()
+            if cfg.w2 <= 0:
+                continue
             mean, var = ca.SX.sym(f"rigl_mean_{side}"), ca.SX.sym(f"rigl_var_{side}")
             zs += [mean, var]
             z0 += [0.12, 1e-4]

@@ -76,3 +76,30 @@ class ResidualModelCollisionDistances(crocoddyl.ResidualModelAbstract):
             ja = self._point_jacobian(pdata, a.parentJoint, data.witness[i, 0])
             jb = self._point_jacobian(pdata, b.parentJoint, data.witness[i, 1])
             data.Rx[i, : self.model.nv] = data.normal[i] @ (jb - ja)
+
+
+def distances_and_jacobians(
+    model, data, geometry, objects: Sequence[tuple], request: coal.DistanceRequest | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Signed distances ``d`` (n,) [m] and ``∂d/∂q`` (n, nv) of geometry-object pairs
+    ``objects`` at the configuration whose joint placements and Jacobians are in ``data``
+    (``pin.computeJointJacobians`` done)."""
+    if request is None:
+        request = coal.DistanceRequest()
+        request.enable_signed_distance = True
+    d = np.empty(len(objects))
+    jac = np.zeros((len(objects), model.nv))
+    for i, (a, b) in enumerate(objects):
+        oa = data.oMi[a.parentJoint] * a.placement
+        ob = data.oMi[b.parentJoint] * b.placement
+        result = coal.DistanceResult()
+        coal.distance(a.geometry, oa, b.geometry, ob, request, result)
+        d[i] = result.min_distance
+        wa, wb, n = result.getNearestPoint1(), result.getNearestPoint2(), result.normal
+        for sign, obj, w in ((-1.0, a, wa), (1.0, b, wb)):
+            if obj.parentJoint == 0:
+                continue
+            j = pin.getJointJacobian(model, data, obj.parentJoint, pin.LOCAL_WORLD_ALIGNED)
+            pj = j[:3] - _skew(w - data.oMi[obj.parentJoint].translation) @ j[3:]
+            jac[i] += sign * (n @ pj)
+    return d, jac

@@ -55,6 +55,19 @@ class Stage3Config:
     #: A pair enters pass 2 at a knot when its pass-1 distance there is below this [m]
     #: (an active-set heuristic; the feasibility check still measures every pair).
     collision_activation: float = 0.08
+    #: A pair active at a knot is also constrained this many knots before and after it
+    #: (pass 2 moves the trajectory in time as well as in space).
+    collision_window: int = 5
+    #: Pass 2 starts with this many CSQP iterations where the active pairs are a quadratic
+    #: barrier cost of weight ``w_collision_penalty`` [1/m²] (a homotopy from pass 1's
+    #: penetrations: hard constraints from 10 cm deep made CSQP diverge), then hard.
+    collision_penalty_iters: int = 0
+    w_collision_penalty: float = 1e4
+    #: ADMM iterations per QP in pass 2 (its QPs carry the collision rows).
+    max_qp_iters_pass2: int = 50
+    #: Keep the IK reference postures (the seed and x_reg target) collision-free too:
+    #: reference postures from the guides alone crossed the legs by 14 cm (hole_step_on).
+    ik_collisions: bool = True
     self_collision: bool = True
     environment_collision: bool = True
 

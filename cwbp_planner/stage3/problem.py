@@ -83,8 +83,13 @@ class Stage3Problem:
 
     def phase_at(self, t: float) -> int:
         """Index of the phase active at time ``t`` [s] (the last one at the end)."""
-        ends = np.cumsum([p.duration for p in self.phases])
-        return int(min(np.searchsorted(ends, t + 1e-9, side="right"), len(self.phases) - 1))
+        return phase_index(self.phases, t)
+
+
+def phase_index(phases: Sequence[Stage3Phase], t: float) -> int:
+    """Index of the phase of ``phases`` active at time ``t`` [s] (the last one at the end)."""
+    ends = np.cumsum([p.duration for p in phases])
+    return int(min(np.searchsorted(ends, t + 1e-9, side="right"), len(phases) - 1))
 
 
 @dataclass
@@ -193,9 +198,11 @@ def knot_model(
     *,
     terminal: bool = False,
     collision_pairs: Sequence[int] = (),
+    collision_penalty: float = 0.0,
 ) -> crocoddyl.IntegratedActionModelEuler:
     """The action model of the knot at time ``t`` [s] (``collision_pairs``: geometry pair
-    ids constrained at this knot)."""
+    ids constrained at this knot; with ``collision_penalty`` > 0 they are a quadratic
+    barrier cost of that weight [1/m²] instead of hard constraints)."""
     state, nu, m = ctx.state, ctx.actuation.nu, ctx.model
     k_phase = problem.phase_at(t)
     phase = problem.phases[k_phase]
@@ -251,23 +258,100 @@ def knot_model(
         )
     if collision_pairs:
         n = len(collision_pairs)
+        allow = pair_allowances(ctx, problem.phases, t)
+        lower = np.array([cfg.collision_margin - allow.get(p, 0.0) for p in collision_pairs])
         residual = ResidualModelCollisionDistances(state, nu, ctx.geometry, collision_pairs)
-        constraints.addConstraint(
-            "collisions",
-            crocoddyl.ConstraintModelResidual(
-                state, residual, np.full(n, cfg.collision_margin), np.full(n, np.inf)
-            ),
-        )
+        if collision_penalty > 0.0:
+            barrier = crocoddyl.ActivationModelQuadraticBarrier(
+                crocoddyl.ActivationBounds(lower, np.full(n, 1e3))
+            )
+            costs.addCost(
+                "collisions",
+                crocoddyl.CostModelResidual(state, barrier, residual),
+                collision_penalty,
+            )
+        else:
+            constraints.addConstraint(
+                "collisions",
+                crocoddyl.ConstraintModelResidual(state, residual, lower, np.full(n, np.inf)),
+            )
     dam = crocoddyl.DifferentialActionModelContactFwdDynamics(
         state, ctx.actuation, contacts, costs, constraints, 0.0, True
     )
     return crocoddyl.IntegratedActionModelEuler(dam, 0.0 if terminal else cfg.dt)
 
 
-def exempt_pairs(ctx: RobotContext, phase: Stage3Phase) -> set[int]:
-    """Environment pairs not constrained during ``phase``: contact frames' primitives vs
-    the obstacle whose surface they touch."""
-    touching = {
-        (p, c.obstacle) for c in phase.contacts if c.obstacle for p in contact_primitives(c.frame)
+#: Contact transition window [s]: this long before a contact starts and after it ends,
+#: the contact link's primitives may overlap the obstacle carrying the surface by as much
+#: as they do at the contact itself (`contact_depth`); the contact point stays outside.
+CONTACT_TRANSITION = 1.0
+
+
+def contact_depth(frame: str, primitive: str) -> float:
+    """How deep [m] the refined ``primitive`` reaches beyond planning frame ``frame`` when
+    the frame touches a plane in the best orientation: ``max(0, -sd(frame, primitive))``.
+
+    A palm sphere centred on the palm frame reaches ~its radius (7.6 cm); a foot box whose
+    sole carries the foot frame reaches 0."""
+    pf = g1.PLANNING_FRAMES[frame]
+    prim = REFINED_SET.by_name()[primitive]
+    if prim.parent != pf.link:
+        return 0.0
+    p = np.asarray(pf.offset, float)
+    kind = type(prim).__name__
+    if kind == "Sphere":
+        sd = np.linalg.norm(p - np.asarray(prim.centre)) - prim.radius
+    elif kind == "Capsule":
+        a, b = np.asarray(prim.a), np.asarray(prim.b)
+        s = np.clip(np.dot(p - a, b - a) / max(np.dot(b - a, b - a), 1e-12), 0.0, 1.0)
+        sd = np.linalg.norm(p - (a + s * (b - a))) - prim.radius
+    elif kind == "Box":
+        e = np.abs(p - np.asarray(prim.centre)) - np.asarray(prim.half)
+        sd = np.linalg.norm(np.maximum(e, 0.0)) + min(float(e.max()), 0.0)
+    else:  # pragma: no cover - REFINED_SET holds spheres, capsules and boxes only
+        raise TypeError(f"contact_depth: unsupported primitive {kind}")
+    return float(max(0.0, -sd))
+
+
+def _contact_intervals(
+    phases: Sequence[Stage3Phase],
+) -> dict[tuple[str, str], list[tuple[float, float]]]:
+    """(frame, obstacle) -> [(start, end)] [s] of the phases where the frame touches it."""
+    out: dict[tuple[str, str], list[tuple[float, float]]] = {}
+    t = 0.0
+    for phase in phases:
+        for c in phase.contacts:
+            if not c.obstacle:
+                continue
+            spans = out.setdefault((c.frame, c.obstacle), [])
+            if spans and abs(spans[-1][1] - t) < 1e-9:
+                spans[-1] = (spans[-1][0], t + phase.duration)
+            else:
+                spans.append((t, t + phase.duration))
+        t += phase.duration
+    return out
+
+
+def pair_allowances(ctx: RobotContext, phases: Sequence[Stage3Phase], t: float) -> dict[int, float]:
+    """Environment pairs with an allowed overlap at time ``t`` [s]: pair id -> metres.
+
+    ``inf`` (exempt) for a contact frame's primitives against the obstacle it touches in
+    the phase active at ``t``; `contact_depth` within `CONTACT_TRANSITION` of that contact
+    (approach and departure). Every other pair keeps the full constraint."""
+    active = {(c.frame, c.obstacle) for c in phases[phase_index(phases, t)].contacts}
+    allowed: dict[tuple[str, str], float] = {}
+    for (frame, obstacle), spans in _contact_intervals(phases).items():
+        link_prims = contact_primitives(frame)
+        if (frame, obstacle) in active:
+            for prim in link_prims:
+                allowed[(prim, obstacle)] = np.inf
+            continue
+        if any(s - CONTACT_TRANSITION <= t <= e + CONTACT_TRANSITION for s, e in spans):
+            for prim in link_prims:
+                key = (prim, obstacle)
+                allowed[key] = max(allowed.get(key, 0.0), contact_depth(frame, prim))
+    return {
+        pid: allowed[(prim, obs)]
+        for pid, prim, obs in ctx.env_pairs
+        if allowed.get((prim, obs), 0.0) > 0.0
     }
-    return {pid for pid, prim, obs in ctx.env_pairs if (prim, obs) in touching}

@@ -9,6 +9,7 @@ pass-1 solution, and warm-starts a new solver from pass 1.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import time
 from dataclasses import dataclass, field
 
@@ -19,7 +20,9 @@ import numpy as np
 import pinocchio as pin
 
 from cwbp_planner.stage3.config import Stage3Config
-from cwbp_planner.stage3.problem import RobotContext, Stage3Problem, exempt_pairs, knot_model
+from cwbp_planner.stage3.problem import RobotContext, Stage3Problem, knot_model, pair_allowances
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -80,6 +83,15 @@ def _run(solver, xs, us, max_iter: int, stats: PassStats) -> None:
     stats.iterations = int(solver.iter)
     stats.kkt, stats.constraint_norm = float(solver.KKT), float(solver.constraint_norm)
     stats.gap_norm = float(solver.gap_norm)
+    log.info(
+        "CSQP: %d iterations in %.1f s, converged %s, KKT %.2e, constraints %.2e, gaps %.2e",
+        stats.iterations,
+        stats.solve_time,
+        stats.converged,
+        stats.kkt,
+        stats.constraint_norm,
+        stats.gap_norm,
+    )
 
 
 def active_collision_pairs(
@@ -94,21 +106,37 @@ def active_collision_pairs(
     nq = ctx.model.nq
     active = []
     for t, x in zip(ts, xs, strict=True):
-        exempt = exempt_pairs(ctx, problem.phases[problem.phase_at(t)])
-        ids = [p for p in candidates if p not in exempt]
-        d = pair_distances(ctx, x[:nq], ids)
+        allow = pair_allowances(ctx, problem.phases, t)
+        ids = [p for p in candidates if allow.get(p, 0.0) < np.inf]
+        d = pair_distances(ctx, x[:nq], ids) + np.array([allow.get(p, 0.0) for p in ids])
         active.append([p for p, di in zip(ids, d, strict=True) if di < cfg.collision_activation])
+    w = cfg.collision_window
+    if w > 0:  # dilate in time; exempt pairs stay out of contact knots
+        dilated = []
+        for k, t in enumerate(ts):
+            allow = pair_allowances(ctx, problem.phases, t)
+            near = {p for a in active[max(0, k - w) : k + w + 1] for p in a}
+            dilated.append(sorted(p for p in near if allow.get(p, 0.0) < np.inf))
+        active = dilated
     return active
 
 
-def build_shooting_problem(ctx, cfg, problem, ts, pairs_per_knot=None):
+def build_shooting_problem(ctx, cfg, problem, ts, pairs_per_knot=None, penalty: float = 0.0):
     pairs_per_knot = pairs_per_knot or [[] for _ in ts]
     running = [
-        knot_model(ctx, cfg, problem, t, collision_pairs=pairs_per_knot[k])
+        knot_model(
+            ctx, cfg, problem, t, collision_pairs=pairs_per_knot[k], collision_penalty=penalty
+        )
         for k, t in enumerate(ts[:-1])
     ]
     terminal = knot_model(
-        ctx, cfg, problem, ts[-1], terminal=True, collision_pairs=pairs_per_knot[-1]
+        ctx,
+        cfg,
+        problem,
+        ts[-1],
+        terminal=True,
+        collision_pairs=pairs_per_knot[-1],
+        collision_penalty=penalty,
     )
     return crocoddyl.ShootingProblem(np.asarray(problem.x0), running, terminal)
 
@@ -148,9 +176,21 @@ def solve_stage3(
         n_active = sum(len(a) for a in active)
         if n_active:
             stats = passes.setdefault("pass2", PassStats(collision_constraints=n_active))
-            cfg2 = dataclasses.replace(cfg, w_friction_barrier=cfg.w_friction_barrier_pass2)
+            cfg2 = dataclasses.replace(
+                cfg,
+                w_friction_barrier=cfg.w_friction_barrier_pass2,
+                max_qp_iters=cfg.max_qp_iters_pass2,
+            )
+            if cfg.collision_penalty_iters > 0:
+                soft = passes.setdefault("pass2_soft", PassStats(collision_constraints=n_active))
+                shooting = build_shooting_problem(
+                    ctx, cfg2, problem, ts, active, penalty=cfg.w_collision_penalty
+                )
+                solver = _solver(shooting, cfg2)
+                _run(solver, xs, us, cfg.collision_penalty_iters, soft)
+                xs, us = [np.array(x) for x in solver.xs], [np.array(u) for u in solver.us]
             shooting = build_shooting_problem(ctx, cfg2, problem, ts, active)
-            solver = _solver(shooting, cfg)
+            solver = _solver(shooting, cfg2)
             _run(solver, xs, us, cfg.max_iter_pass2, stats)
             gap1 = passes["pass1"].gap_norm if "pass1" in passes else np.inf
             # CSQP can leave pass 2 far from dynamically consistent when the collision

@@ -72,3 +72,21 @@ def test_goals_reached_and_regions_recorded(plan, ci_sequence: str) -> None:
     # Stage 2 keeps Stage 1's statistics beside its own.
     assert guide.stats["stage2"].extra["min_alpha_control_points"] >= 1 - 1e-6
     assert guide.stats["stage1"].time > 0 and guide.stats["stage2"].iterations >= 0
+
+
+def test_knee_foot_distance_stays_near_the_shank_length(plan, ci_sequence: str) -> None:
+    """The shank band keeps the knee-sole distance of the guides near the rigid shank's
+    (0.347 m standing; the band holds control points in 0.30-0.37 m, the curve between
+    them dips a little): with RigL alone it collapsed to 1-2 cm mid-swing."""
+    _, _, _, guide = plan(ci_sequence)
+    ts = np.linspace(0.0, guide.segment_times[-1], 600)
+    for side in ("left", "right"):
+        d = np.array(
+            [
+                np.linalg.norm(
+                    guide.positions(t)[f"{side}_knee"] - guide.positions(t)[f"{side}_foot"]
+                )
+                for t in ts
+            ]
+        )
+        assert d.min() > 0.27 and d.max() < 0.38, (side, d.min(), d.max())

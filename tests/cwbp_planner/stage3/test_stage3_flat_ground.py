@@ -15,6 +15,7 @@ pytest.importorskip("mim_solvers")
 from cwbp_gym.robot import g1  # noqa: E402
 from cwbp_planner.feasibility import CONE_TOL, check_plan  # noqa: E402
 from cwbp_planner.initialisation import schedule_reference  # noqa: E402
+from cwbp_planner.pipeline import ik_collisions as ik_collisions_of  # noqa: E402
 from cwbp_planner.stage3 import (  # noqa: E402
     RobotContext,
     Stage3Config,
@@ -34,10 +35,13 @@ def ctx():
     return RobotContext.build()
 
 
-def _two_phase_problem(ctx, *, palm_shift: float = 0.0) -> Stage3Problem:
+def _two_phase_problem(
+    ctx, *, palm_shift: float = 0.0, ik_collisions: bool = True
+) -> Stage3Problem:
     """Double support (CoM moves over the left foot), then single support while the
     right foot and knee lift by ``LIFT``. ``palm_shift`` [m] drags both palm guides towards
-    +y (into the torso for the right palm: a case built to collide)."""
+    +y (into the torso for the right palm: a case built to collide); ``ik_collisions``
+    keeps the IK reference free of self-collisions (as the pipeline does)."""
     m = ctx.model
     data = m.createData()
     q0 = pin.neutral(m)
@@ -74,7 +78,8 @@ def _two_phase_problem(ctx, *, palm_shift: float = 0.0) -> Stage3Problem:
         state_reference=lambda t: np.concatenate([q0, np.zeros(m.nv)]),
         tracked_frames=tracked,
     )
-    reference, _, _ = schedule_reference(m, q0, problem.phases, guide)
+    collisions = ik_collisions_of(ctx, Stage3Config(), problem.phases) if ik_collisions else None
+    reference, _, _ = schedule_reference(m, q0, problem.phases, guide, collisions=collisions)
     return dataclasses.replace(problem, state_reference=reference)
 
 
@@ -150,7 +155,8 @@ def test_collision_residual_jacobian_matches_finite_differences(ctx):
 
 
 def test_pass_two_reduces_penetration_of_pass_one(ctx):
-    problem = _two_phase_problem(ctx, palm_shift=0.11)  # right palm guide into the torso
+    # Right palm guide into the torso, and a reference that follows it there.
+    problem = _two_phase_problem(ctx, palm_shift=0.11, ik_collisions=False)
     cfg1 = dataclasses.replace(CFG, friction="hard")
     pass1 = solve_stage3(problem, cfg1, ctx)
     before = check_plan(ctx, problem, pass1.t, pass1.xs, pass1.us, kd=50.0, dt=cfg1.dt)
