@@ -17,6 +17,10 @@ class Stage3Config:
     # --- costs (eq. 10); positions in m, angles in rad -------------------------------
     #: Frame tracking of the Stage-2 guides, w_goal (per knot).
     w_goal: float = 1e3
+    #: Frame tracking in pass 2: lower, so the guides (frame points that know nothing of
+    #: shins and forearms) yield to the hard collision constraints instead of fighting
+    #: them (with w_goal pass 2 ended far from dynamically consistent).
+    w_goal_pass2: float = 1e2
     #: Terminal frame tracking, w_goal_N: the plan must end where the guides end.
     w_goal_terminal: float = 1e4
     #: Relative weight of the torso in frame tracking (its guide is coarse).
@@ -75,8 +79,10 @@ class Stage3Config:
     #: Pass 1 (dynamics, guides, limits; no collisions). False = the "w/o dyn pass"
     #: ablation: the collision pass starts from the seed.
     dynamic_pass: bool = True
-    max_iter_pass1: int = 25
-    max_iter_pass2: int = 25
+    #: SQP iterations. Pass 1 closes its gaps to ~1e-6 in 40-60 iterations on the
+    #: registry sequences (25 left gaps of 1-40); pass 2 needs ~40 from 8-11 cm deep.
+    max_iter_pass1: int = 60
+    max_iter_pass2: int = 40
     termination_tolerance: float = 1e-3
     #: ADMM iterations per QP: the QP dominates an SQP iteration (~10 ms per 100 QP
     #: iterations per 100 knots); 50 with eps_abs 1e-3 keeps the SQP steps useful.

@@ -180,6 +180,7 @@ def solve_stage3(
                 cfg,
                 w_friction_barrier=cfg.w_friction_barrier_pass2,
                 max_qp_iters=cfg.max_qp_iters_pass2,
+                w_goal=cfg.w_goal_pass2,
             )
             if cfg.collision_penalty_iters > 0:
                 soft = passes.setdefault("pass2_soft", PassStats(collision_constraints=n_active))
