@@ -14,13 +14,16 @@ Initial base positions are drawn uniformly (seeded) from the testbed's spawn dom
 from __future__ import annotations
 
 import json
+import multiprocessing
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
+from cwbp_gym.errors import CwbpError
 from cwbp_gym.registry import list_sequences, load_sequence, load_testbed
 
 #: The paper's Table I (success out of 10, mean (std) solve time [s]); REFERENCE.md.
@@ -150,6 +153,22 @@ def margin_plot(trials: list[Trial], out: Path) -> None:
     plt.close(fig)
 
 
+def _key(config: str, sequence: str, base_xy) -> tuple:
+    return (config, sequence, tuple(round(float(v), 4) for v in base_xy))
+
+
+def load_trials(path: Path) -> list[Trial]:
+    """Trials of an earlier run's ``table1.json`` (``[]`` if absent); a file that does not
+    parse raises `CwbpError` naming it (it is never overwritten silently)."""
+    if not path.exists():
+        return []
+    try:
+        rows = json.loads(path.read_text())
+        return [Trial(**{**r, "base_xy": tuple(r["base_xy"])}) for r in rows]
+    except (ValueError, TypeError, KeyError) as exc:
+        raise CwbpError(f"{path}: not a benchmark trial list ({exc}); move it away") from exc
+
+
 def run_benchmark(
     *,
     testbeds: list[str] | None,
@@ -159,8 +178,14 @@ def run_benchmark(
     out: Path,
     seed: int = 0,
     progress: bool = True,
+    workers: int = 1,
+    resume: bool = False,
 ) -> list[Trial]:
-    """Run every (config, sequence, position) and write the table, JSON and Fig. 5."""
+    """Run every (config, sequence, position) and write the table, JSON and Fig. 5.
+
+    ``workers`` > 1 plans in that many processes (each single-threaded); with ``resume``
+    the trials already in ``out/table1.json`` are kept and not re-planned, and the table
+    covers every configuration and sequence present."""
     names = sequences or list_sequences()
     if testbeds:
         names = [s for s in names if load_sequence(s).testbed in testbeds]
@@ -169,12 +194,33 @@ def run_benchmark(
         tb = load_testbed(load_sequence(s).testbed)
         jobs += [(c, s, xy) for xy in spawn_positions(tb, trials, seed) for c in configs]
     out.mkdir(parents=True, exist_ok=True)
-    results: list[Trial] = []
-    bar = tqdm(jobs, desc="benchmark", disable=not progress)
-    for c, s, xy in bar:
-        results.append(run_trial(c, s, xy))
+    results: list[Trial] = load_trials(out / "table1.json") if resume else []
+    done = {_key(t.config, t.sequence, t.base_xy) for t in results}
+    jobs = [j for j in jobs if _key(*j) not in done]
+    bar = tqdm(total=len(jobs), desc="benchmark", disable=not progress)
+
+    def record(trial: Trial) -> None:
+        results.append(trial)
+        bar.update()
         bar.set_postfix(ok=sum(t.feasible for t in results), done=len(results))
-        (out / "table1.json").write_text(json.dumps([r.__dict__ for r in results]))
-    (out / "table1.md").write_text(markdown_table(results, configs, names) + "\n")
+        tmp = out / "table1.json.tmp"
+        tmp.write_text(json.dumps([r.__dict__ for r in results]))
+        tmp.replace(out / "table1.json")  # an interrupted write never truncates the record
+
+    if workers > 1 and len(jobs) > 1:
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            futures = [pool.submit(run_trial, *j) for j in jobs]
+            for f in as_completed(futures):
+                record(f.result())
+    else:
+        for j in jobs:
+            record(run_trial(*j))
+    bar.close()
+    from cwbp_planner.pipeline import PIPELINE_CONFIGS  # Table I's row order
+
+    all_configs = [c for c in PIPELINE_CONFIGS if any(t.config == c for t in results)]
+    all_seqs = [s for s in list_sequences() if any(t.sequence == s for t in results)]
+    (out / "table1.md").write_text(markdown_table(results, all_configs, all_seqs) + "\n")
     margin_plot(results, out / "fig5_margins.png")
     return results

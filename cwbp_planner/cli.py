@@ -246,20 +246,27 @@ def _benchmark(sub: argparse._SubParsersAction) -> None:
                    "no-dyn-pass (default: full)")
     p.add_argument("--seed", type=int, default=0, help="spawn sampling seed (default 0)")
     p.add_argument("--out", type=Path, default=Path("out/benchmark"), help="output folder")
+    p.add_argument("--workers", type=int, default=1,
+                   help="plan in this many processes (default 1; solve times are then "
+                   "measured under that load)")
+    p.add_argument("--resume", action="store_true",
+                   help="keep the trials already in OUT/table1.json and plan only the rest")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(run=_run_benchmark)
 
 
 def _run_benchmark(a: argparse.Namespace) -> int:
-    from cwbp_planner.benchmark import markdown_table, run_benchmark
+    from cwbp_planner.benchmark import run_benchmark
     from cwbp_planner.pipeline import pipeline_config
 
     for c in a.configs:
         pipeline_config(c)  # fail early on an unknown name
-    trials = run_benchmark(testbeds=a.testbed, sequences=a.sequence, trials=a.trials,
-                           configs=a.configs, out=a.out, seed=a.seed,
-                           progress=not a.no_progress)
-    print(markdown_table(trials, a.configs, sorted({t.sequence for t in trials})))
+    if a.workers < 1:
+        raise CwbpError(f"--workers must be >= 1, got {a.workers}")
+    run_benchmark(testbeds=a.testbed, sequences=a.sequence, trials=a.trials,
+                  configs=a.configs, out=a.out, seed=a.seed,
+                  progress=not a.no_progress, workers=a.workers, resume=a.resume)
+    print((a.out / "table1.md").read_text(), end="")
     print(f"wrote {a.out}/table1.md, table1.json, fig5_margins.png")
     return 0
 

@@ -107,3 +107,33 @@ def test_full_pipeline_plans_obstructed_left_step_feasibly():
     result = pipeline.plan("ObstructedHole", "obstructed_left_step", (0.0, 0.0), None, "full")
     assert result.plan.feasibility.feasible, result.plan.feasibility.reason
     assert {"stage1", "stage2", "stage3"} <= set(result.plan.solve_times)
+
+
+def test_benchmark_resume_keeps_earlier_trials_and_plans_only_the_rest(tmp_path, monkeypatch):
+    calls = []
+
+    def fake_trial(config, sequence, base_xy):
+        calls.append((config, sequence))
+        return benchmark.Trial(
+            config=config,
+            sequence=sequence,
+            base_xy=tuple(base_xy),
+            feasible=config == "full",
+            reason="",
+            solve_time=1.0,
+        )
+
+    monkeypatch.setattr(benchmark, "run_trial", fake_trial)
+    monkeypatch.setattr(benchmark, "margin_plot", lambda trials, out: None)
+    kw = dict(testbeds=None, sequences=["hole_step_over"], out=tmp_path, progress=False)
+    benchmark.run_benchmark(trials=1, configs=["no-stage2"], **kw)
+    assert calls == [("no-stage2", "hole_step_over")]
+    calls.clear()
+    results = benchmark.run_benchmark(trials=2, configs=["full", "no-stage2"], resume=True, **kw)
+    # The earlier no-stage2 trial (first spawn) is kept; three new trials are planned.
+    assert len(calls) == 3 and len(results) == 4
+    table = (tmp_path / "table1.md").read_text()
+    assert "| full (here) | 2/2 (1 (0)) |" in table and "| no-stage2 (here) | 0/2 |" in table
+    (tmp_path / "table1.json").write_text("{broken")
+    with pytest.raises(CwbpError, match=r"table1\.json"):
+        benchmark.run_benchmark(trials=1, configs=["full"], resume=True, **kw)
