@@ -29,21 +29,36 @@ DURATION, RATE = 15.0, 50.0  # [s], [Hz]
 
 def bench_load(folder: Path, n_plans: int) -> list[tuple[str, str]]:
     layout = synthetic_layout()
-    meta = DatasetMeta(name="bench-v1", layout=layout, robot_model_hash="bench",
-                       planner_config={}, testbed_hashes={}, sequence_hashes={},
-                       package_version="bench", git_revision="bench")
-    plans = [synthetic_plan(seed=i, layout=layout, duration=DURATION, rate=RATE,
-                            testbed=("Hole", "ObstructedHole", "TiltedStairs")[i % 3],
-                            initial_base_xy=(-1.0 + 0.01 * i, 0.0)) for i in range(n_plans)]
+    meta = DatasetMeta(
+        name="bench-v1",
+        layout=layout,
+        robot_model_hash="bench",
+        planner_config={},
+        testbed_hashes={},
+        sequence_hashes={},
+        package_version="bench",
+        git_revision="bench",
+    )
+    plans = [
+        synthetic_plan(
+            seed=i,
+            layout=layout,
+            duration=DURATION,
+            rate=RATE,
+            testbed=("Hole", "ObstructedHole", "TiltedStairs")[i % 3],
+            initial_base_xy=(-1.0 + 0.01 * i, 0.0),
+        )
+        for i in range(n_plans)
+    ]
     path = folder / "bench-v1.h5"
     t0 = time.perf_counter()
     write_dataset(path, meta, plans)
     t_write = time.perf_counter() - t0
     t_load = min(_timed(lambda: load_dataset(path, feasible=None)) for _ in range(3))
-    t_verified = min(_timed(lambda: load_dataset(path, feasible=None, verify=True))
-                     for _ in range(3))
-    t_one = min(_timed(lambda: load_dataset(path, testbed="Hole", feasible=None))
-                for _ in range(3))
+    t_verified = min(
+        _timed(lambda: load_dataset(path, feasible=None, verify=True)) for _ in range(3)
+    )
+    t_one = min(_timed(lambda: load_dataset(path, testbed="Hole", feasible=None)) for _ in range(3))
     ds = load_dataset(path, feasible=None)
     t0 = time.perf_counter()
     for _ in range(1000):
@@ -68,22 +83,35 @@ def _timed(fn) -> float:
 
 
 def bench_build(folder: Path, n_jobs: int, sleep: float, workers: int) -> tuple[str, str]:
-    os.environ.update(CWBP_FAKE_SLEEP=str(sleep), CWBP_FAKE_DURATION=str(DURATION),
-                      CWBP_FAKE_RATE=str(RATE))
+    os.environ.update(
+        CWBP_FAKE_SLEEP=str(sleep), CWBP_FAKE_DURATION=str(DURATION), CWBP_FAKE_RATE=str(RATE)
+    )
     desc = describe_job_module(FAKE_JOB)
-    target = Target(testbed="Hole", sequence="step_over", knee_styles=("in",),
-                    spawn_domain=((-1.0, -0.8), (-0.1, 0.1)), testbed_hash="0" * 64,
-                    sequence_hash="0" * 64)
+    target = Target(
+        testbed="Hole",
+        sequence="step_over",
+        knee_styles=("in",),
+        spawn_domain=((-1.0, -0.8), (-0.1, 0.1)),
+        testbed_hash="0" * 64,
+        sequence_hash="0" * 64,
+    )
     specs = expand_jobs([target], trials=n_jobs, planner_config=desc.planner_config)
     out = folder / f"build-w{workers}-v1.h5"
     t0 = time.perf_counter()
-    build_dataset(specs=specs, out=out, job_fn=FAKE_JOB,
-                  executor=ProcessExecutor(workers=workers, job_timeout=600, max_retries=0),
-                  meta=build_meta(desc, [target], out.stem), progress=False)
+    build_dataset(
+        specs=specs,
+        out=out,
+        job_fn=FAKE_JOB,
+        executor=ProcessExecutor(workers=workers, job_timeout=600, max_retries=0),
+        meta=build_meta(desc, [target], out.stem),
+        progress=False,
+    )
     rate = n_jobs / (time.perf_counter() - t0) * 3600
     ideal = workers / sleep * 3600
-    return (f"build throughput, {workers} worker(s), {n_jobs} jobs of {sleep} s",
-            f"{rate:,.0f} plans/h ({rate / ideal:.0%} of ideal {ideal:,.0f})")
+    return (
+        f"build throughput, {workers} worker(s), {n_jobs} jobs of {sleep} s",
+        f"{rate:,.0f} plans/h ({rate / ideal:.0%} of ideal {ideal:,.0f})",
+    )
 
 
 def main() -> None:
@@ -96,8 +124,11 @@ def main() -> None:
         rows = bench_load(Path(tmp), a.plans)
         rows += [bench_build(Path(tmp), a.jobs, a.sleep, w) for w in (1, 2)]
     width = max(len(k) for k, _ in rows)
-    print(json.dumps({"plan": f"27-DoF, {DURATION:g} s at {RATE:g} Hz, float64",
-                      "cpus": os.cpu_count()}))
+    print(
+        json.dumps(
+            {"plan": f"27-DoF, {DURATION:g} s at {RATE:g} Hz, float64", "cpus": os.cpu_count()}
+        )
+    )
     print(f"{'measure':<{width}}  value")
     print(f"{'-' * width}  {'-' * 40}")
     for k, v in rows:

@@ -162,4 +162,3 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--width", type=int, default=640, help="frame width [px] (640)")
     p.add_argument("--height", type=int, default=480, help="frame height [px] (480)")
     p.set_defaults(func=_run_replay)
-

@@ -54,19 +54,24 @@ def journal_dir(out: Path) -> Path:
 def dataset_name_for(out: Path) -> str:
     """``datasets/cwbp-g1-v1.h5`` -> ``cwbp-g1-v1`` (CwbpError if the stem is not name-vN)."""
     if not NAME_PATTERN.match(out.stem):
-        raise CwbpError(f"cannot take a dataset name from {out.name!r}: "
-                        "name the file like 'cwbp-g1-v1.h5' or pass --name")
+        raise CwbpError(
+            f"cannot take a dataset name from {out.name!r}: "
+            "name the file like 'cwbp-g1-v1.h5' or pass --name"
+        )
     return out.stem
 
 
 def build_meta(desc: PlannerDescription, targets: Sequence[Target], name: str) -> DatasetMeta:
     """File metadata of a build: the planner's description plus the targets' hashes."""
     return DatasetMeta(
-        name=name, layout=desc.layout, robot_model_hash=desc.robot_model_hash,
+        name=name,
+        layout=desc.layout,
+        robot_model_hash=desc.robot_model_hash,
         planner_config=dict(desc.planner_config),
         testbed_hashes={t.testbed: t.testbed_hash for t in targets},
         sequence_hashes={f"{t.testbed}/{t.sequence}": t.sequence_hash for t in targets},
-        package_version=cwbp_gym.__version__, git_revision=git_revision(),
+        package_version=cwbp_gym.__version__,
+        git_revision=git_revision(),
     )
 
 
@@ -82,8 +87,10 @@ def _scan_journal(parts: Path, meta: DatasetMeta) -> set[str]:
                 done.add(p.stem)
             except DatasetError as exc:
                 if "cannot merge" in str(exc):
-                    raise CwbpError(f"{parts} was made by another planner or robot model: "
-                                    f"{exc}; pass --overwrite to discard it") from None
+                    raise CwbpError(
+                        f"{parts} was made by another planner or robot model: "
+                        f"{exc}; pass --overwrite to discard it"
+                    ) from None
                 print(f"warning: dropping unreadable journal entry: {exc}", file=sys.stderr)
                 p.unlink()
     return done
@@ -104,24 +111,33 @@ def _journal_failures(parts: Path) -> list[str]:
 
 
 def _append_failure(parts: Path, outcome: Outcome) -> None:
-    record = {"job_id": outcome.spec.job_id, "job_spec": outcome.spec.to_json(),
-              "kind": outcome.kind, "message": outcome.message, "attempts": outcome.attempts}
+    record = {
+        "job_id": outcome.spec.job_id,
+        "job_spec": outcome.spec.to_json(),
+        "kind": outcome.kind,
+        "message": outcome.message,
+        "attempts": outcome.attempts,
+    }
     with open(parts / "failures.jsonl", "a") as fh:
         fh.write(json.dumps(record, sort_keys=True) + "\n")
         fh.flush()
         os.fsync(fh.fileno())
 
 
-def _prepare(out: Path, meta: DatasetMeta, *, resume: bool, overwrite: bool
-             ) -> tuple[Path, set[str], bool]:
+def _prepare(
+    out: Path, meta: DatasetMeta, *, resume: bool, overwrite: bool
+) -> tuple[Path, set[str], bool]:
     parts = journal_dir(out)
     if not resume:
         if parts.exists() and not overwrite:
-            raise CwbpError(f"{parts} holds plans of an unfinished build: pass --resume to "
-                            "continue it or --overwrite to discard it")
+            raise CwbpError(
+                f"{parts} holds plans of an unfinished build: pass --resume to "
+                "continue it or --overwrite to discard it"
+            )
         if out.exists() and not overwrite:
-            raise CwbpError(f"{out} exists: pass --resume to add its missing plans or "
-                            "--overwrite to replace it")
+            raise CwbpError(
+                f"{out} exists: pass --resume to add its missing plans or --overwrite to replace it"
+            )
         if parts.exists():
             shutil.rmtree(parts)
     if not out.parent.is_dir():
@@ -139,16 +155,30 @@ def _prepare(out: Path, meta: DatasetMeta, *, resume: bool, overwrite: bool
     return parts, done, keep_out
 
 
-def build_dataset(*, specs: Sequence[JobSpec], out: str | os.PathLike[str], job_fn: str,
-                  executor: Executor, meta: DatasetMeta, resume: bool = False,
-                  overwrite: bool = False, progress: bool = True) -> BuildReport:
+def build_dataset(
+    *,
+    specs: Sequence[JobSpec],
+    out: str | os.PathLike[str],
+    job_fn: str,
+    executor: Executor,
+    meta: DatasetMeta,
+    resume: bool = False,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> BuildReport:
     """Plan every spec not yet done, journal results, and assemble OUT (see module doc)."""
     out = Path(out)
     parts, done, keep_out = _prepare(out, meta, resume=resume, overwrite=overwrite)
     todo = [s for s in specs if s.job_id not in done]
     counts = {"ok": 0, "infeasible": 0, "failed": 0, "retries": 0}
-    bar = tqdm(total=len(specs), initial=len(specs) - len(todo), unit="plan",
-               desc=out.name, disable=not progress, dynamic_ncols=True)
+    bar = tqdm(
+        total=len(specs),
+        initial=len(specs) - len(todo),
+        unit="plan",
+        desc=out.name,
+        disable=not progress,
+        dynamic_ncols=True,
+    )
     interrupted = False
     events = executor.run(todo, job_fn)
     try:
@@ -161,26 +191,41 @@ def build_dataset(*, specs: Sequence[JobSpec], out: str | os.PathLike[str], job_
         events.close()
         bar.close()
     sources = ([out] if keep_out else []) + sorted(parts.glob("*.h5"))
-    report = merge_datasets(sources, out, meta=meta, overwrite=True, record_sources=False,
-                            extra_failures=_journal_failures(parts))
+    report = merge_datasets(
+        sources,
+        out,
+        meta=meta,
+        overwrite=True,
+        record_sources=False,
+        extra_failures=_journal_failures(parts),
+    )
     shutil.rmtree(parts)
-    return BuildReport(out=out, total=len(specs), skipped=len(specs) - len(todo),
-                       ok=counts["ok"], infeasible=counts["infeasible"],
-                       failed=counts["failed"], retries=counts["retries"],
-                       interrupted=interrupted, n_plans=report.n_plans)
+    return BuildReport(
+        out=out,
+        total=len(specs),
+        skipped=len(specs) - len(todo),
+        ok=counts["ok"],
+        infeasible=counts["infeasible"],
+        failed=counts["failed"],
+        retries=counts["retries"],
+        interrupted=interrupted,
+        n_plans=report.n_plans,
+    )
 
 
-def _record(o: Outcome, parts: Path, meta: DatasetMeta, counts: dict[str, int],
-            bar: tqdm) -> None:
+def _record(o: Outcome, parts: Path, meta: DatasetMeta, counts: dict[str, int], bar: tqdm) -> None:
     if not o.final:
         counts["retries"] += 1
-        bar.write(f"job {o.spec.job_id} ({o.spec.testbed}/{o.spec.sequence}) {o.kind} on "
-                  f"attempt {o.attempts}: {o.message}; resubmitted")
+        bar.write(
+            f"job {o.spec.job_id} ({o.spec.testbed}/{o.spec.sequence}) {o.kind} on "
+            f"attempt {o.attempts}: {o.message}; resubmitted"
+        )
     elif o.plan is not None:
         plan = stamp(o.plan, o.spec)
         try:
-            with DatasetWriter(parts / f"{plan.job_id}.h5", meta, overwrite=True,
-                               sidecar=False) as w:
+            with DatasetWriter(
+                parts / f"{plan.job_id}.h5", meta, overwrite=True, sidecar=False
+            ) as w:
                 w.add(plan)
         except DatasetError as exc:
             o = Outcome(o.spec, "error", o.attempts, message=str(exc))
@@ -190,9 +235,16 @@ def _record(o: Outcome, parts: Path, meta: DatasetMeta, counts: dict[str, int],
     if o.final and o.plan is None:
         counts["failed"] += 1
         _append_failure(parts, o)
-        bar.write(f"job {o.spec.job_id} ({o.spec.testbed}/{o.spec.sequence}) failed "
-                  f"[{o.kind}] after {o.attempts} attempt(s): {o.message}")
+        bar.write(
+            f"job {o.spec.job_id} ({o.spec.testbed}/{o.spec.sequence}) failed "
+            f"[{o.kind}] after {o.attempts} attempt(s): {o.message}"
+        )
     if o.final:
         bar.update(1)
-    bar.set_postfix(ok=counts["ok"], infeasible=counts["infeasible"], failed=counts["failed"],
-                    retries=counts["retries"], refresh=False)
+    bar.set_postfix(
+        ok=counts["ok"],
+        infeasible=counts["infeasible"],
+        failed=counts["failed"],
+        retries=counts["retries"],
+        refresh=False,
+    )

@@ -36,42 +36,102 @@ def _build_dataset(sub: argparse._SubParsersAction) -> None:
     from cwbp_planner.jobs import DEFAULT_JOB_FN
 
     p = sub.add_parser(
-        "build-dataset", help="plan testbed x sequence x knee style x initial positions",
+        "build-dataset",
+        help="plan testbed x sequence x knee style x initial positions",
         description="Expand targets into job specs, run the planner on them in parallel and "
-        "write an HDF5 dataset. Finished plans survive crashes; --resume skips them.")
-    p.add_argument("--testbeds", type=_csv, default=None, metavar="A,B",
-                   help="comma-separated testbeds (default: every testbed of the targets)")
-    p.add_argument("--trials", type=int, default=10, metavar="N",
-                   help="initial base positions per sequence (default 10, the paper's protocol)")
-    p.add_argument("--out", type=Path, required=True, metavar="FILE",
-                   help="dataset to write, e.g. datasets/cwbp-g1-v1.h5")
+        "write an HDF5 dataset. Finished plans survive crashes; --resume skips them.",
+    )
+    p.add_argument(
+        "--testbeds",
+        type=_csv,
+        default=None,
+        metavar="A,B",
+        help="comma-separated testbeds (default: every testbed of the targets)",
+    )
+    p.add_argument(
+        "--trials",
+        type=int,
+        default=10,
+        metavar="N",
+        help="initial base positions per sequence (default 10, the paper's protocol)",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        metavar="FILE",
+        help="dataset to write, e.g. datasets/cwbp-g1-v1.h5",
+    )
     p.add_argument("--name", default=None, help="dataset id name-vN (default: the file's stem)")
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, metavar="N",
-                   help="worker processes for --executor process (default: all CPUs)")
-    p.add_argument("--executor", choices=("process", "ray", "serial"), default="process",
-                   help="process: local spawn pool (default); ray: a Ray cluster; "
-                   "serial: in this process, for debugging")
-    p.add_argument("--address", default=None,
-                   help="Ray cluster address (e.g. auto or ray://host:10001); default: local")
-    p.add_argument("--resume", action="store_true",
-                   help="continue an interrupted build or add missing plans to FILE")
-    p.add_argument("--overwrite", action="store_true",
-                   help="discard an existing FILE and unfinished journal")
-    p.add_argument("--job-timeout", type=float, default=1800.0, metavar="S",
-                   help="seconds per attempt before a worker is killed as hung (default 1800, "
-                   "about 5x the paper's slowest mean pipeline time of 332 s)")
-    p.add_argument("--max-retries", type=int, default=2, metavar="K",
-                   help="resubmissions of a job whose worker crashed or hung (default 2)")
-    p.add_argument("--job-fn", default=DEFAULT_JOB_FN, metavar="MODULE:FUNC",
-                   help=f"job function run_job(spec) -> Plan (default {DEFAULT_JOB_FN}); "
-                   "its module must also define describe_planner()")
-    p.add_argument("--targets", type=Path, default=None, metavar="FILE.json",
-                   help="explicit targets instead of the testbed registry: a JSON list of "
-                   "{testbed, sequence, knee_styles, spawn_domain, testbed_hash, sequence_hash}")
-    p.add_argument("--knee-mode", choices=("product", "random"), default="product",
-                   help="product: every knee style at every position; random: one per position")
-    p.add_argument("--sample-seed", type=int, default=0,
-                   help="seed of the initial-position sampling (default 0)")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=os.cpu_count() or 1,
+        metavar="N",
+        help="worker processes for --executor process (default: all CPUs)",
+    )
+    p.add_argument(
+        "--executor",
+        choices=("process", "ray", "serial"),
+        default="process",
+        help="process: local spawn pool (default); ray: a Ray cluster; "
+        "serial: in this process, for debugging",
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        help="Ray cluster address (e.g. auto or ray://host:10001); default: local",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue an interrupted build or add missing plans to FILE",
+    )
+    p.add_argument(
+        "--overwrite", action="store_true", help="discard an existing FILE and unfinished journal"
+    )
+    p.add_argument(
+        "--job-timeout",
+        type=float,
+        default=1800.0,
+        metavar="S",
+        help="seconds per attempt before a worker is killed as hung (default 1800, "
+        "about 5x the paper's slowest mean pipeline time of 332 s)",
+    )
+    p.add_argument(
+        "--max-retries",
+        type=int,
+        default=2,
+        metavar="K",
+        help="resubmissions of a job whose worker crashed or hung (default 2)",
+    )
+    p.add_argument(
+        "--job-fn",
+        default=DEFAULT_JOB_FN,
+        metavar="MODULE:FUNC",
+        help=f"job function run_job(spec) -> Plan (default {DEFAULT_JOB_FN}); "
+        "its module must also define describe_planner()",
+    )
+    p.add_argument(
+        "--targets",
+        type=Path,
+        default=None,
+        metavar="FILE.json",
+        help="explicit targets instead of the testbed registry: a JSON list of "
+        "{testbed, sequence, knee_styles, spawn_domain, testbed_hash, sequence_hash}",
+    )
+    p.add_argument(
+        "--knee-mode",
+        choices=("product", "random"),
+        default="product",
+        help="product: every knee style at every position; random: one per position",
+    )
+    p.add_argument(
+        "--sample-seed",
+        type=int,
+        default=0,
+        help="seed of the initial-position sampling (default 0)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(run=_run_build_dataset)
 
@@ -85,15 +145,35 @@ def _run_build_dataset(a: argparse.Namespace) -> int:
         raise CwbpError("--workers and --trials must be >= 1 and --max-retries >= 0")
     targets = resolve_targets(a.testbeds, a.targets)
     desc = describe_job_module(a.job_fn)
-    specs = expand_jobs(targets, trials=a.trials, planner_config=desc.planner_config,
-                        sample_seed=a.sample_seed, knee_mode=a.knee_mode)
+    specs = expand_jobs(
+        targets,
+        trials=a.trials,
+        planner_config=desc.planner_config,
+        sample_seed=a.sample_seed,
+        knee_mode=a.knee_mode,
+    )
     meta = build_meta(desc, targets, a.name or dataset_name_for(a.out))
-    executor = make_executor(a.executor, workers=a.workers, job_timeout=a.job_timeout,
-                             max_retries=a.max_retries, address=a.address)
-    r = build_dataset(specs=specs, out=a.out, job_fn=a.job_fn, executor=executor, meta=meta,
-                      resume=a.resume, overwrite=a.overwrite, progress=not a.no_progress)
-    print(f"{r.out}: {r.n_plans} plans; this run {r.ok} planned ({r.infeasible} infeasible), "
-          f"{r.failed} failed, {r.retries} retries, {r.skipped}/{r.total} already done")
+    executor = make_executor(
+        a.executor,
+        workers=a.workers,
+        job_timeout=a.job_timeout,
+        max_retries=a.max_retries,
+        address=a.address,
+    )
+    r = build_dataset(
+        specs=specs,
+        out=a.out,
+        job_fn=a.job_fn,
+        executor=executor,
+        meta=meta,
+        resume=a.resume,
+        overwrite=a.overwrite,
+        progress=not a.no_progress,
+    )
+    print(
+        f"{r.out}: {r.n_plans} plans; this run {r.ok} planned ({r.infeasible} infeasible), "
+        f"{r.failed} failed, {r.retries} retries, {r.skipped}/{r.total} already done"
+    )
     if r.interrupted:
         print("interrupted: finished plans are kept; run again with --resume to finish")
         return 130
@@ -102,13 +182,20 @@ def _run_build_dataset(a: argparse.Namespace) -> int:
 
 @command
 def _validate(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("validate", help="check a dataset file thoroughly",
-                       description="Schema, checksums, and feasibility metrics recomputed from "
-                       "the stored arrays. Exit status 1 if any problem is found.")
+    p = sub.add_parser(
+        "validate",
+        help="check a dataset file thoroughly",
+        description="Schema, checksums, and feasibility metrics recomputed from "
+        "the stored arrays. Exit status 1 if any problem is found.",
+    )
     p.add_argument("file", type=Path, help="dataset file to check")
-    p.add_argument("--dynamics-hook", default=None, metavar="MODULE:FUNC",
-                   help="hook(plan, meta) -> max dynamics defect, using the robot model "
-                   "(default cwbp_planner.pipeline:dynamics_defect; skipped if absent)")
+    p.add_argument(
+        "--dynamics-hook",
+        default=None,
+        metavar="MODULE:FUNC",
+        help="hook(plan, meta) -> max dynamics defect, using the robot model "
+        "(default cwbp_planner.pipeline:dynamics_defect; skipped if absent)",
+    )
     p.set_defaults(run=_run_validate)
 
 
@@ -120,16 +207,21 @@ def _run_validate(a: argparse.Namespace) -> int:
         print(f"note: {note}")
     for problem in r.problems:
         print(f"problem: {problem}")
-    print(f"{a.file}: {'OK' if r.ok else 'INVALID'} ({r.n_plans} plans checked, "
-          f"{len(r.problems)} problems)")
+    print(
+        f"{a.file}: {'OK' if r.ok else 'INVALID'} ({r.n_plans} plans checked, "
+        f"{len(r.problems)} problems)"
+    )
     return 0 if r.ok else 1
 
 
 @command
 def _info(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("info", help="summarise a dataset per testbed and sequence",
-                       description="Provenance and a table of plans, feasibility, failed jobs "
-                       "and mean (std) solve time per testbed/sequence.")
+    p = sub.add_parser(
+        "info",
+        help="summarise a dataset per testbed and sequence",
+        description="Provenance and a table of plans, feasibility, failed jobs "
+        "and mean (std) solve time per testbed/sequence.",
+    )
     p.add_argument("file", type=Path, help="dataset file to summarise")
     p.set_defaults(run=_run_info)
 
@@ -143,14 +235,21 @@ def _run_info(a: argparse.Namespace) -> int:
 
 @command
 def _merge(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("merge", help="combine datasets (e.g. from different teams)",
-                       description="Union of the inputs; plans with the same job-spec hash are "
-                       "kept once (first input wins). Inputs of different robot models are "
-                       "refused.")
-    p.add_argument("inputs", type=Path, nargs="+", metavar="FILE",
-                   help="datasets to combine, in order of precedence")
-    p.add_argument("-o", "--out", type=Path, required=True, metavar="FILE",
-                   help="dataset to write")
+    p = sub.add_parser(
+        "merge",
+        help="combine datasets (e.g. from different teams)",
+        description="Union of the inputs; plans with the same job-spec hash are "
+        "kept once (first input wins). Inputs of different robot models are "
+        "refused.",
+    )
+    p.add_argument(
+        "inputs",
+        type=Path,
+        nargs="+",
+        metavar="FILE",
+        help="datasets to combine, in order of precedence",
+    )
+    p.add_argument("-o", "--out", type=Path, required=True, metavar="FILE", help="dataset to write")
     p.add_argument("--name", default=None, help="dataset id of the result (default: the first's)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output")
     p.set_defaults(run=_run_merge)
@@ -166,32 +265,59 @@ def _run_merge(a: argparse.Namespace) -> int:
         if sidecar_path(path).exists():
             verify_checksum(path)
     r = merge_datasets(a.inputs, a.out, name=a.name, verify=False, overwrite=a.overwrite)
-    print(f"{r.path}: {r.n_plans} plans ({r.n_duplicates} duplicates dropped, "
-          f"{r.n_failures} failed jobs recorded)")
+    print(
+        f"{r.path}: {r.n_plans} plans ({r.n_duplicates} duplicates dropped, "
+        f"{r.n_failures} failed jobs recorded)"
+    )
     return 0
 
 
 @command
 def _guide(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("guide", help="plan a kinematic guide (Stages 1-2) and draw it",
-                       description="Stage 1 (frame paths in the free regions, reachable) and "
-                       "Stage 2 (self-collision refinement) for one sequence from one base "
-                       "position; writes the guide as .npz and a picture of the frame paths.")
+    p = sub.add_parser(
+        "guide",
+        help="plan a kinematic guide (Stages 1-2) and draw it",
+        description="Stage 1 (frame paths in the free regions, reachable) and "
+        "Stage 2 (self-collision refinement) for one sequence from one base "
+        "position; writes the guide as .npz and a picture of the frame paths.",
+    )
     p.add_argument("--testbed", required=True, help="testbed name, e.g. ObstructedHole")
-    p.add_argument("--sequence", required=True,
-                   help="contact sequence of the testbed, e.g. obstructed_left_step (a unique "
-                   "suffix such as left-step is accepted)")
-    p.add_argument("--knee-style", default=None, metavar="S",
-                   help="knee style of the sequence (default: the sequence's default)")
-    p.add_argument("--base-xy", default=None, metavar="X,Y",
-                   help="initial base position [m] (default: the testbed's nominal start)")
-    p.add_argument("--no-stage2", action="store_true",
-                   help='Stage 1 only (the paper\'s "w/o Stage 2" ablation)')
-    p.add_argument("--no-knees", action="store_true",
-                   help='no knee frames (the "spline avoid env w/o knee" baseline)')
+    p.add_argument(
+        "--sequence",
+        required=True,
+        help="contact sequence of the testbed, e.g. obstructed_left_step (a unique "
+        "suffix such as left-step is accepted)",
+    )
+    p.add_argument(
+        "--knee-style",
+        default=None,
+        metavar="S",
+        help="knee style of the sequence (default: the sequence's default)",
+    )
+    p.add_argument(
+        "--base-xy",
+        default=None,
+        metavar="X,Y",
+        help="initial base position [m] (default: the testbed's nominal start)",
+    )
+    p.add_argument(
+        "--no-stage2",
+        action="store_true",
+        help='Stage 1 only (the paper\'s "w/o Stage 2" ablation)',
+    )
+    p.add_argument(
+        "--no-knees",
+        action="store_true",
+        help='no knee frames (the "spline avoid env w/o knee" baseline)',
+    )
     p.add_argument("--out", type=Path, default=None, metavar="FILE.npz", help="guide to write")
-    p.add_argument("--plot", type=Path, default=None, metavar="FILE.png",
-                   help="picture of the frame paths and control points in the testbed")
+    p.add_argument(
+        "--plot",
+        type=Path,
+        default=None,
+        metavar="FILE.png",
+        help="picture of the frame paths and control points in the testbed",
+    )
     p.set_defaults(run=_run_guide)
 
 
@@ -215,42 +341,62 @@ def _run_guide(a: argparse.Namespace) -> int:
     for stage, st in guide.stats.items():
         print(f"{stage}: {st.status}, {st.iterations} iterations, {st.time:.2f} s")
     r = check_guide(tb, seq, xy, guide)
-    print(f"max violation: region {r.region:.1e} m, reach {r.reach:.1e} m, contact "
-          f"{r.contact:.1e} m; min alpha: control points {r.alpha_control_points:.4f}, "
-          f"dense {r.alpha_dense:.4f}")
+    print(
+        f"max violation: region {r.region:.1e} m, reach {r.reach:.1e} m, contact "
+        f"{r.contact:.1e} m; min alpha: control points {r.alpha_control_points:.4f}, "
+        f"dense {r.alpha_dense:.4f}"
+    )
     if a.out:
         guide.to_npz(a.out)
         print(f"wrote {a.out}")
     if a.plot:
-        plot_guide(tb, guide, a.plot, title=f"{tb.name} / {seq.name} ({seq.knee_style}) "
-                   f"from {xy}")
+        plot_guide(tb, guide, a.plot, title=f"{tb.name} / {seq.name} ({seq.knee_style}) from {xy}")
         print(f"wrote {a.plot}")
     return 0
-
 
 
 @command
 def _benchmark(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "benchmark", help="the paper's Table I on this machine (success and solve time)",
+        "benchmark",
+        help="the paper's Table I on this machine (success and solve time)",
         description="Plan every sequence of the chosen testbeds from --trials seeded spawn "
         "positions with each pipeline configuration; write table1.md (paper layout, next to "
-        "the paper's numbers), table1.json (every trial) and fig5_margins.png.")
-    p.add_argument("--testbed", type=_csv, default=None, metavar="A,B",
-                   help="testbeds (default: all)")
-    p.add_argument("--sequence", type=_csv, default=None, metavar="S,T",
-                   help="sequences (default: every sequence of the testbeds)")
+        "the paper's numbers), table1.json (every trial) and fig5_margins.png.",
+    )
+    p.add_argument(
+        "--testbed", type=_csv, default=None, metavar="A,B", help="testbeds (default: all)"
+    )
+    p.add_argument(
+        "--sequence",
+        type=_csv,
+        default=None,
+        metavar="S,T",
+        help="sequences (default: every sequence of the testbeds)",
+    )
     p.add_argument("--trials", type=int, default=10, help="spawn positions per sequence (10)")
-    p.add_argument("--configs", type=_csv, default=["full"], metavar="C,D",
-                   help="pipeline configurations: full, no-knee, lin-interp, no-stage2, "
-                   "no-dyn-pass (default: full)")
+    p.add_argument(
+        "--configs",
+        type=_csv,
+        default=["full"],
+        metavar="C,D",
+        help="pipeline configurations: full, no-knee, lin-interp, no-stage2, "
+        "no-dyn-pass (default: full)",
+    )
     p.add_argument("--seed", type=int, default=0, help="spawn sampling seed (default 0)")
     p.add_argument("--out", type=Path, default=Path("out/benchmark"), help="output folder")
-    p.add_argument("--workers", type=int, default=1,
-                   help="plan in this many processes (default 1; solve times are then "
-                   "measured under that load)")
-    p.add_argument("--resume", action="store_true",
-                   help="keep the trials already in OUT/table1.json and plan only the rest")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="plan in this many processes (default 1; solve times are then "
+        "measured under that load)",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep the trials already in OUT/table1.json and plan only the rest",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(run=_run_benchmark)
 
@@ -263,16 +409,26 @@ def _run_benchmark(a: argparse.Namespace) -> int:
         pipeline_config(c)  # fail early on an unknown name
     if a.workers < 1:
         raise CwbpError(f"--workers must be >= 1, got {a.workers}")
-    run_benchmark(testbeds=a.testbed, sequences=a.sequence, trials=a.trials,
-                  configs=a.configs, out=a.out, seed=a.seed,
-                  progress=not a.no_progress, workers=a.workers, resume=a.resume)
+    run_benchmark(
+        testbeds=a.testbed,
+        sequences=a.sequence,
+        trials=a.trials,
+        configs=a.configs,
+        out=a.out,
+        seed=a.seed,
+        progress=not a.no_progress,
+        workers=a.workers,
+        resume=a.resume,
+    )
     print((a.out / "table1.md").read_text(), end="")
     print(f"wrote {a.out}/table1.md, table1.json, fig5_margins.png")
     return 0
 
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="cwbp-planner", description="Whole-body plans for the G1 in confined spaces.")
+        prog="cwbp-planner", description="Whole-body plans for the G1 in confined spaces."
+    )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for register in _REGISTRARS:
         register(sub)

@@ -49,11 +49,13 @@ def recompute(plan: Plan, meta: DatasetMeta) -> dict[str, float]:
     if lay.joint_position_limits is not None:
         lim = np.asarray(lay.joint_position_limits)  # (nu, 2) [rad]
         qj = plan.q[:, 7:]
-        out["joint_limit_violation"] = float(max(0.0, (qj - lim[:, 1]).max(),
-                                                 (lim[:, 0] - qj).max()))
+        out["joint_limit_violation"] = float(
+            max(0.0, (qj - lim[:, 1]).max(), (lim[:, 0] - qj).max())
+        )
     if lay.torque_limits is not None and plan.tau is not None:
-        out["torque_limit_violation"] = float(max(0.0, (np.abs(plan.tau)
-                                                        - np.asarray(lay.torque_limits)).max()))
+        out["torque_limit_violation"] = float(
+            max(0.0, (np.abs(plan.tau) - np.asarray(lay.torque_limits)).max())
+        )
     mu = meta.planner_config.get("friction_coefficient")
     if isinstance(mu, (int, float)) and plan.contact_forces is not None:
         worst = 0.0
@@ -96,9 +98,11 @@ def _hook(path: str | None, report: ValidationReport) -> DynamicsHook | None:
     except CwbpError:
         if path:
             raise
-        report.notes.append(f"dynamics defect not recomputed: the robot-model hook "
-                            f"{DEFAULT_DYNAMICS_HOOK} is not available; pass --dynamics-hook "
-                            "MODULE:FUNC")
+        report.notes.append(
+            f"dynamics defect not recomputed: the robot-model hook "
+            f"{DEFAULT_DYNAMICS_HOOK} is not available; pass --dynamics-hook "
+            "MODULE:FUNC"
+        )
         return None
 
 
@@ -113,8 +117,9 @@ def validate(path: str | Path, *, dynamics_hook: str | None = None) -> Validatio
             report.problems.append(f"no checksum sidecar {sidecar_path(Path(path)).name}")
         hook = _hook(dynamics_hook, report)
         if "friction_coefficient" not in meta.planner_config:
-            report.notes.append("friction cones not rechecked: planner_config has no "
-                                "friction_coefficient")
+            report.notes.append(
+                "friction cones not rechecked: planner_config has no friction_coefficient"
+            )
         for plan in iter_plans(path):
             report.n_plans += 1
             report.problems += [f"plan {plan.job_id}: {m}" for m in _check(plan, meta, hook)]
@@ -142,19 +147,30 @@ def info_table(path: str | Path) -> str:
     for rec in read_failures(path):
         spec = json.loads(rec["job_spec"])
         fails[spec["testbed"], spec["sequence"]] += 1
-    lines = [f"{path}: {meta.name} (schema {meta.schema_version}, created {meta.created}, "
-             f"cwbp {meta.package_version} @ {meta.git_revision[:12]})",
-             f"robot model {meta.robot_model_hash[:16]}, {len(index)} plans, "
-             f"{sum(fails.values())} failed jobs", ""]
+    lines = [
+        f"{path}: {meta.name} (schema {meta.schema_version}, created {meta.created}, "
+        f"cwbp {meta.package_version} @ {meta.git_revision[:12]})",
+        f"robot model {meta.robot_model_hash[:16]}, {len(index)} plans, "
+        f"{sum(fails.values())} failed jobs",
+        "",
+    ]
     head = ("testbed", "sequence", "plans", "feasible", "failed", "kinds", "solve [s]")
     rows = []
     keys = sorted({(str(r["testbed"]), str(r["sequence"])) for r in index} | set(fails))
     for tb, seq in keys:
         sel = index[(index["testbed"] == tb) & (index["sequence"] == seq)]
         t = sel["solve_time"]
-        rows.append((tb, seq, str(len(sel)), f"{int(sel['feasible'].sum())}/{len(sel)}",
-                     str(fails[tb, seq]), ",".join(sorted(set(sel["plan_kind"]))) or "-",
-                     f"{t.mean():.1f} ({t.std():.1f})" if len(sel) else "-"))
+        rows.append(
+            (
+                tb,
+                seq,
+                str(len(sel)),
+                f"{int(sel['feasible'].sum())}/{len(sel)}",
+                str(fails[tb, seq]),
+                ",".join(sorted(set(sel["plan_kind"]))) or "-",
+                f"{t.mean():.1f} ({t.std():.1f})" if len(sel) else "-",
+            )
+        )
     widths = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
     fmt = "  ".join(f"{{:<{w}}}" for w in widths)
     lines += [fmt.format(*head), fmt.format(*("-" * w for w in widths))]

@@ -60,8 +60,13 @@ class SerialExecutor:
         fn = load_callable(job_fn)
         for spec in specs:
             kind, payload = _run_one(fn, spec)
-            yield Outcome(spec, kind, 1, plan=payload if kind == "ok" else None,
-                          message="" if kind == "ok" else payload)
+            yield Outcome(
+                spec,
+                kind,
+                1,
+                plan=payload if kind == "ok" else None,
+                message="" if kind == "ok" else payload,
+            )
 
 
 def _watch_parent(parent: int) -> None:
@@ -128,8 +133,12 @@ class ProcessExecutor:
     def _spawn(self, job_fn: str) -> _Worker:
         ctx = mp.get_context("spawn")
         parent_end, child_end = ctx.Pipe()
-        proc = ctx.Process(target=_worker_main, args=(child_end, job_fn, os.getpid()),
-                           daemon=True, name="cwbp-build-worker")
+        proc = ctx.Process(
+            target=_worker_main,
+            args=(child_end, job_fn, os.getpid()),
+            daemon=True,
+            name="cwbp-build-worker",
+        )
         proc.start()
         child_end.close()
         return _Worker(proc, parent_end)
@@ -144,8 +153,10 @@ class ProcessExecutor:
                         w.job, w.started = pending.popleft(), time.monotonic()
                         w.conn.send(w.job[0])
                 busy = [w for w in pool if w.job or not w.ready]
-                mpc.wait([w.conn for w in busy] + [w.proc.sentinel for w in busy],
-                         timeout=self._wait_time([w for w in busy if w.job]))
+                mpc.wait(
+                    [w.conn for w in busy] + [w.proc.sentinel for w in busy],
+                    timeout=self._wait_time([w for w in busy if w.job]),
+                )
                 for i, w in enumerate(pool):
                     if not w.ready:
                         pool[i] = self._start_up(w, job_fn)
@@ -164,8 +175,13 @@ class ProcessExecutor:
                             pending.append((spec, attempt + 1))
                         yield Outcome(spec, kind, attempt, message=payload, final=not retry)
                     else:
-                        yield Outcome(spec, kind, attempt, plan=payload if kind == "ok" else None,
-                                      message="" if kind == "ok" else payload)
+                        yield Outcome(
+                            spec,
+                            kind,
+                            attempt,
+                            plan=payload if kind == "ok" else None,
+                            message="" if kind == "ok" else payload,
+                        )
         finally:
             for w in pool:
                 w.stop(kill=w.job is not None)
@@ -185,8 +201,10 @@ class ProcessExecutor:
         w.stop(kill=True)
         self._failed_starts[0] += 1
         if self._failed_starts[0] > 3:
-            raise CwbpError(f"build workers die while starting (exit code {w.proc.exitcode}); "
-                            f"try --executor serial to see why {job_fn} does not load")
+            raise CwbpError(
+                f"build workers die while starting (exit code {w.proc.exitcode}); "
+                f"try --executor serial to see why {job_fn} does not load"
+            )
         return self._spawn(job_fn)
 
     def _wait_time(self, busy: list[_Worker]) -> float:
@@ -227,8 +245,7 @@ def _require_ray() -> Any:
     try:
         import ray
     except ImportError:
-        raise MissingDependencyError(
-            "--executor ray needs Ray: pip install 'cwbp[ray]'") from None
+        raise MissingDependencyError("--executor ray needs Ray: pip install 'cwbp[ray]'") from None
     return ray
 
 
@@ -270,15 +287,27 @@ class RayExecutor:
                     retry = kind in ("crash", "timeout") and attempt <= self.max_retries
                     if retry:
                         pending.append((spec, attempt + 1))
-                    yield Outcome(spec, kind, attempt, plan=payload if kind == "ok" else None,
-                                  message="" if kind == "ok" else payload, final=not retry)
+                    yield Outcome(
+                        spec,
+                        kind,
+                        attempt,
+                        plan=payload if kind == "ok" else None,
+                        message="" if kind == "ok" else payload,
+                        final=not retry,
+                    )
         finally:
             for ref in inflight:
                 ray.cancel(ref, force=True)
 
 
-def make_executor(kind: str, *, workers: int, job_timeout: float | None, max_retries: int,
-                  address: str | None = None) -> SerialExecutor | ProcessExecutor | RayExecutor:
+def make_executor(
+    kind: str,
+    *,
+    workers: int,
+    job_timeout: float | None,
+    max_retries: int,
+    address: str | None = None,
+) -> SerialExecutor | ProcessExecutor | RayExecutor:
     """`kind` is "process", "ray" or "serial"."""
     if kind == "process":
         return ProcessExecutor(workers=workers, job_timeout=job_timeout, max_retries=max_retries)

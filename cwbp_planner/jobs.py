@@ -66,10 +66,14 @@ class Target:
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> Target:
         (x0, x1), (y0, y1) = d["spawn_domain"]
-        return cls(testbed=str(d["testbed"]), sequence=str(d["sequence"]),
-                   knee_styles=tuple(d["knee_styles"]),
-                   spawn_domain=((float(x0), float(x1)), (float(y0), float(y1))),
-                   testbed_hash=str(d["testbed_hash"]), sequence_hash=str(d["sequence_hash"]))
+        return cls(
+            testbed=str(d["testbed"]),
+            sequence=str(d["sequence"]),
+            knee_styles=tuple(d["knee_styles"]),
+            spawn_domain=((float(x0), float(x1)), (float(y0), float(y1))),
+            testbed_hash=str(d["testbed_hash"]),
+            sequence_hash=str(d["sequence_hash"]),
+        )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -132,8 +136,14 @@ def _unit(*key: object) -> float:
     return int.from_bytes(digest[:8], "big") / 2**64
 
 
-def expand_jobs(targets: Iterable[Target], *, trials: int, planner_config: Mapping[str, Any],
-                sample_seed: int = 0, knee_mode: str = "product") -> list[JobSpec]:
+def expand_jobs(
+    targets: Iterable[Target],
+    *,
+    trials: int,
+    planner_config: Mapping[str, Any],
+    sample_seed: int = 0,
+    knee_mode: str = "product",
+) -> list[JobSpec]:
     """testbed x sequence x knee style x `trials` initial positions -> job specs.
 
     Initial (x, y) are uniform in the target's spawn domain, seeded by (sample_seed,
@@ -151,15 +161,24 @@ def expand_jobs(targets: Iterable[Target], *, trials: int, planner_config: Mappi
         (x0, x1), (y0, y1) = tg.spawn_domain
         for trial in range(trials):
             key = (sample_seed, tg.testbed, tg.sequence, trial)
-            xy = (round(x0 + (x1 - x0) * _unit(*key, "x"), _XY_DECIMALS),
-                  round(y0 + (y1 - y0) * _unit(*key, "y"), _XY_DECIMALS))
+            xy = (
+                round(x0 + (x1 - x0) * _unit(*key, "x"), _XY_DECIMALS),
+                round(y0 + (y1 - y0) * _unit(*key, "y"), _XY_DECIMALS),
+            )
             styles = tg.knee_styles
             if knee_mode == "random":
                 styles = (styles[int(_unit(*key, "knee") * len(styles))],)
             specs.extend(
-                JobSpec(testbed=tg.testbed, sequence=tg.sequence, knee_style=k, trial=trial,
-                        initial_base_xy=xy, planner_config=cfg, testbed_hash=tg.testbed_hash,
-                        sequence_hash=tg.sequence_hash)
+                JobSpec(
+                    testbed=tg.testbed,
+                    sequence=tg.sequence,
+                    knee_style=k,
+                    trial=trial,
+                    initial_base_xy=xy,
+                    planner_config=cfg,
+                    testbed_hash=tg.testbed_hash,
+                    sequence_hash=tg.sequence_hash,
+                )
                 for k in styles
             )
     ids = [s.job_id for s in specs]
@@ -171,9 +190,15 @@ def expand_jobs(targets: Iterable[Target], *, trials: int, planner_config: Mappi
 def stamp(plan: Plan, spec: JobSpec) -> Plan:
     """`plan` with the spec's provenance fields written over whatever the job put there."""
     return dataclasses.replace(
-        plan, job_id=spec.job_id, spec_hash=spec.spec_hash, job_spec=spec.to_json(),
-        testbed=spec.testbed, sequence=spec.sequence, knee_style=spec.knee_style,
-        initial_base_xy=np.asarray(spec.initial_base_xy, dtype=float), seed=spec.seed,
+        plan,
+        job_id=spec.job_id,
+        spec_hash=spec.spec_hash,
+        job_spec=spec.to_json(),
+        testbed=spec.testbed,
+        sequence=spec.sequence,
+        knee_style=spec.knee_style,
+        initial_base_xy=np.asarray(spec.initial_base_xy, dtype=float),
+        seed=spec.seed,
     )
 
 
@@ -198,8 +223,11 @@ def load_callable(path: str) -> Callable[..., Any]:
     try:
         module = _import_module(module_ref)
     except ImportError as exc:
-        hint = (" (the planner pipeline has not been written yet; pass --job-fn)"
-                if module_ref == DEFAULT_JOB_FN.partition(":")[0] else "")
+        hint = (
+            " (the planner pipeline has not been written yet; pass --job-fn)"
+            if module_ref == DEFAULT_JOB_FN.partition(":")[0]
+            else ""
+        )
         raise CwbpError(f"cannot import job module {module_ref!r}: {exc}{hint}") from None
     fn = getattr(module, attr, None)
     if not callable(fn):

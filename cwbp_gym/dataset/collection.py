@@ -53,37 +53,61 @@ class Dataset:
     def sequences(self, testbed: str | None = None) -> list[str]:
         return sorted({p.sequence for p in self.plans if testbed in (None, p.testbed)})
 
-    def select(self, *, testbed: str | None = None, sequence: str | None = None,
-               feasible: bool | None = None, plan_kind: str | None = None,
-               knee_style: str | None = None) -> Dataset:
+    def select(
+        self,
+        *,
+        testbed: str | None = None,
+        sequence: str | None = None,
+        feasible: bool | None = None,
+        plan_kind: str | None = None,
+        knee_style: str | None = None,
+    ) -> Dataset:
         """The plans matching every given filter (None: any), as a new Dataset."""
-        want = {"testbed": testbed, "sequence": sequence, "plan_kind": plan_kind,
-                "knee_style": knee_style}
+        want = {
+            "testbed": testbed,
+            "sequence": sequence,
+            "plan_kind": plan_kind,
+            "knee_style": knee_style,
+        }
         kept = tuple(
-            p for p in self.plans
+            p
+            for p in self.plans
             if all(v is None or getattr(p, k) == v for k, v in want.items())
             and (feasible is None or p.feasibility.feasible == feasible)
         )
         return Dataset(meta=self.meta, plans=kept, source=self.source)
 
-    def closest_plan(self, initial_base_xy: Sequence[float] | np.ndarray, *,
-                     testbed: str | None = None, sequence: str | None = None) -> Plan:
+    def closest_plan(
+        self,
+        initial_base_xy: Sequence[float] | np.ndarray,
+        *,
+        testbed: str | None = None,
+        sequence: str | None = None,
+    ) -> Plan:
         """The plan whose initial base (x, y) [m] is nearest (Euclidean) to the query.
 
         Ties go to the plan stored first, so the choice is deterministic.
         """
         pool = self.select(testbed=testbed, sequence=sequence).plans
         if not pool:
-            raise DatasetError(f"{self.source}: no plan for testbed={testbed!r}, "
-                               f"sequence={sequence!r}; it has {self.testbeds}")
+            raise DatasetError(
+                f"{self.source}: no plan for testbed={testbed!r}, "
+                f"sequence={sequence!r}; it has {self.testbeds}"
+            )
         xy = np.asarray(initial_base_xy, dtype=float).reshape(2)
         starts = np.stack([p.initial_base_xy for p in pool])  # (n, 2)
         return pool[int(np.argmin(np.linalg.norm(starts - xy, axis=1)))]
 
 
-def load_dataset(source: str | os.PathLike[str], *, testbed: str | None = None,
-                 sequence: str | None = None, feasible: bool | None = True,
-                 plan_kind: str | None = None, verify: bool = False) -> Dataset:
+def load_dataset(
+    source: str | os.PathLike[str],
+    *,
+    testbed: str | None = None,
+    sequence: str | None = None,
+    feasible: bool | None = True,
+    plan_kind: str | None = None,
+    verify: bool = False,
+) -> Dataset:
     """Load plans into memory from a dataset name (``registry/datasets.toml``) or a path.
 
     By default only feasible plans are loaded (`feasible=None` loads all). A name is
@@ -93,6 +117,12 @@ def load_dataset(source: str | os.PathLike[str], *, testbed: str | None = None,
     from cwbp_gym.dataset.registry import resolve
 
     path, digest = resolve(source)
-    meta, plans = read_plans(path, testbed=testbed, sequence=sequence, feasible=feasible,
-                             plan_kind=plan_kind, verify=digest or verify)
+    meta, plans = read_plans(
+        path,
+        testbed=testbed,
+        sequence=sequence,
+        feasible=feasible,
+        plan_kind=plan_kind,
+        verify=digest or verify,
+    )
     return Dataset(meta=meta, plans=tuple(plans), source=str(path))

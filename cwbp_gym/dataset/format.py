@@ -27,18 +27,37 @@ __all__ = [
 ]
 
 #: HDF5 dataset filters: chunked along time, byte shuffle + gzip, Fletcher-32 per chunk.
-FILTERS: dict[str, Any] = {"shuffle": True, "compression": "gzip", "compression_opts": 4,
-                           "fletcher32": True}
+FILTERS: dict[str, Any] = {
+    "shuffle": True,
+    "compression": "gzip",
+    "compression_opts": 4,
+    "fletcher32": True,
+}
 CHUNK_ROWS = 512  # knots per chunk along the time axis
 
 #: One row per plan in ``/index``, in the order of ``/plans``.
-INDEX_DTYPE = np.dtype([
-    ("job_id", "S16"), ("testbed", "S64"), ("sequence", "S64"), ("knee_style", "S64"),
-    ("plan_kind", "S32"), ("initial_base_xy", "<f8", (2,)), ("seed", "<i8"), ("feasible", "?"),
-    ("n_knots", "<i4"), ("duration", "<f8"), ("solve_time", "<f8"),
-])
-FEASIBILITY_FLOATS = ("dynamics_defect", "max_penetration", "joint_limit_violation",
-                      "torque_limit_violation", "friction_cone_violation")
+INDEX_DTYPE = np.dtype(
+    [
+        ("job_id", "S16"),
+        ("testbed", "S64"),
+        ("sequence", "S64"),
+        ("knee_style", "S64"),
+        ("plan_kind", "S32"),
+        ("initial_base_xy", "<f8", (2,)),
+        ("seed", "<i8"),
+        ("feasible", "?"),
+        ("n_knots", "<i4"),
+        ("duration", "<f8"),
+        ("solve_time", "<f8"),
+    ]
+)
+FEASIBILITY_FLOATS = (
+    "dynamics_defect",
+    "max_penetration",
+    "joint_limit_violation",
+    "torque_limit_violation",
+    "friction_cone_violation",
+)
 
 
 def _dataset(group: h5py.Group, name: str, arr: np.ndarray) -> None:
@@ -98,8 +117,15 @@ def write_plan(plans: h5py.Group, plan: Plan) -> None:
         _dataset(sub, "control_points", np.asarray(ref.control_points, dtype="<f8"))
         _dataset(sub, "segment_times", np.asarray(ref.segment_times, dtype="<f8"))
     a = g.attrs
-    for name in ("job_id", "spec_hash", "job_spec", "testbed", "sequence", "knee_style",
-                 "plan_kind"):
+    for name in (
+        "job_id",
+        "spec_hash",
+        "job_spec",
+        "testbed",
+        "sequence",
+        "knee_style",
+        "plan_kind",
+    ):
         a[name] = getattr(plan, name)
     a["initial_base_xy"] = np.asarray(plan.initial_base_xy, dtype="<f8")
     a["seed"] = np.int64(plan.seed)
@@ -152,21 +178,47 @@ def plan_from_raw(raw: dict[str, Any]) -> Plan:
     a, d = raw["attrs"], raw["data"]
     forces = None
     if "contact_forces/@attrs" in d:
-        forces = {k.split("/", 1)[1]: v for k, v in d.items()
-                  if k.startswith("contact_forces/") and not k.endswith("@attrs")}
-    frames = sorted({k.split("/")[1] for k in d
-                     if k.startswith("frame_refs/") and k.count("/") == 2})
-    refs = {fr: FrameReference(control_points=d[f"frame_refs/{fr}/control_points"],
-                               segment_times=d[f"frame_refs/{fr}/segment_times"]) for fr in frames}
-    feas = Feasibility(feasible=bool(a["feasible"]), reason=str(a["infeasible_reason"]),
-                       **{n: float(a[n]) for n in FEASIBILITY_FLOATS})
+        forces = {
+            k.split("/", 1)[1]: v
+            for k, v in d.items()
+            if k.startswith("contact_forces/") and not k.endswith("@attrs")
+        }
+    frames = sorted(
+        {k.split("/")[1] for k in d if k.startswith("frame_refs/") and k.count("/") == 2}
+    )
+    refs = {
+        fr: FrameReference(
+            control_points=d[f"frame_refs/{fr}/control_points"],
+            segment_times=d[f"frame_refs/{fr}/segment_times"],
+        )
+        for fr in frames
+    }
+    feas = Feasibility(
+        feasible=bool(a["feasible"]),
+        reason=str(a["infeasible_reason"]),
+        **{n: float(a[n]) for n in FEASIBILITY_FLOATS},
+    )
     return Plan(
-        job_id=a["job_id"], spec_hash=a["spec_hash"], job_spec=a["job_spec"],
-        testbed=a["testbed"], sequence=a["sequence"], knee_style=a["knee_style"],
-        initial_base_xy=np.asarray(a["initial_base_xy"], dtype=float), seed=int(a["seed"]),
-        plan_kind=a["plan_kind"], t=d["t"], q=d["q"], v=d["v"], tau=d.get("tau"), com=d["com"],
-        contact_forces=forces, phase_index=d["phase_index"], active_contacts=d["active_contacts"],
-        contact_normals=d["contact_normals"], frame_refs=refs, feasibility=feas,
+        job_id=a["job_id"],
+        spec_hash=a["spec_hash"],
+        job_spec=a["job_spec"],
+        testbed=a["testbed"],
+        sequence=a["sequence"],
+        knee_style=a["knee_style"],
+        initial_base_xy=np.asarray(a["initial_base_xy"], dtype=float),
+        seed=int(a["seed"]),
+        plan_kind=a["plan_kind"],
+        t=d["t"],
+        q=d["q"],
+        v=d["v"],
+        tau=d.get("tau"),
+        com=d["com"],
+        contact_forces=forces,
+        phase_index=d["phase_index"],
+        active_contacts=d["active_contacts"],
+        contact_normals=d["contact_normals"],
+        frame_refs=refs,
+        feasibility=feas,
         solve_times={k: float(v) for k, v in d["solve_times/@attrs"].items()},
         solver_iterations={k: int(v) for k, v in d["solver_iterations/@attrs"].items()},
     )
@@ -174,7 +226,16 @@ def plan_from_raw(raw: dict[str, Any]) -> Plan:
 
 def index_row(plan: Plan) -> tuple:
     """The `/index` row of `plan` (INDEX_DTYPE field order)."""
-    return (plan.job_id.encode(), plan.testbed.encode(), plan.sequence.encode(),
-            plan.knee_style.encode(), plan.plan_kind.encode(),
-            np.asarray(plan.initial_base_xy, dtype=float), plan.seed,
-            plan.feasibility.feasible, plan.n_knots, plan.duration, plan.total_solve_time)
+    return (
+        plan.job_id.encode(),
+        plan.testbed.encode(),
+        plan.sequence.encode(),
+        plan.knee_style.encode(),
+        plan.plan_kind.encode(),
+        np.asarray(plan.initial_base_xy, dtype=float),
+        plan.seed,
+        plan.feasibility.feasible,
+        plan.n_knots,
+        plan.duration,
+        plan.total_solve_time,
+    )

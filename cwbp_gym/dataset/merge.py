@@ -32,8 +32,10 @@ def _union(label: str, maps: Sequence[tuple[str, dict[str, str]]]) -> dict[str, 
     for src, m in maps:
         for k, v in m.items():
             if k in out and out[k] != v:
-                raise DatasetError(f"cannot merge: {label} {k!r} has hash {out[k][:12]} in "
-                                   f"{owner[k]} but {v[:12]} in {src}")
+                raise DatasetError(
+                    f"cannot merge: {label} {k!r} has hash {out[k][:12]} in "
+                    f"{owner[k]} but {v[:12]} in {src}"
+                )
             out[k], owner[k] = v, src
     return out
 
@@ -46,15 +48,23 @@ def check_compatible(metas: Sequence[tuple[str, DatasetMeta]]) -> None:
             raise DatasetError(
                 f"cannot merge: conflicting robot model hashes ({src0}: {m0.robot_model_hash}, "
                 f"{src}: {m.robot_model_hash}); plans of different robot models cannot share "
-                "a file")
+                "a file"
+            )
         if m.layout != m0.layout:
             raise DatasetError(f"cannot merge: {src0} and {src} lay out the robot differently")
 
 
-def merge_datasets(sources: Sequence[str | os.PathLike[str]], out: str | os.PathLike[str], *,
-                   meta: DatasetMeta | None = None, name: str | None = None,
-                   verify: bool = False, overwrite: bool = False, record_sources: bool = True,
-                   extra_failures: Sequence[str] = ()) -> MergeReport:
+def merge_datasets(
+    sources: Sequence[str | os.PathLike[str]],
+    out: str | os.PathLike[str],
+    *,
+    meta: DatasetMeta | None = None,
+    name: str | None = None,
+    verify: bool = False,
+    overwrite: bool = False,
+    record_sources: bool = True,
+    extra_failures: Sequence[str] = (),
+) -> MergeReport:
     """Write the union of `sources` to `out` (atomically, with sidecar).
 
     `meta` (default: the first source's, renamed to `name`) gives the result's metadata;
@@ -75,11 +85,15 @@ def merge_datasets(sources: Sequence[str | os.PathLike[str]], out: str | os.Path
             configs.append(m.planner_config)
     extra = dict(base.extra)
     if record_sources:
-        extra["merged_from"] = [{"file": p.name, "name": m.name, "sha256": sha256_file(p)}
-                                for p, (_, m) in zip(paths, metas[len(metas) - len(paths):],
-                                                     strict=True)]
+        extra["merged_from"] = [
+            {"file": p.name, "name": m.name, "sha256": sha256_file(p)}
+            for p, (_, m) in zip(paths, metas[len(metas) - len(paths) :], strict=True)
+        ]
     merged = replace(
-        base, name=name or base.name, created="", extra=extra,
+        base,
+        name=name or base.name,
+        created="",
+        extra=extra,
         planner_config=configs[0] if len(configs) == 1 else {"merged": configs},
         testbed_hashes=_union("testbed", [(s, dict(m.testbed_hashes)) for s, m in metas]),
         sequence_hashes=_union("sequence", [(s, dict(m.sequence_hashes)) for s, m in metas]),

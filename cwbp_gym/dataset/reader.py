@@ -60,13 +60,17 @@ def register_migration(migration: Migration) -> None:
 
 def _chain(path: Path, version: int) -> list[Migration]:
     if version > SCHEMA_VERSION:
-        raise DatasetError(f"{path}: schema version {version} is newer than this cwbp reads "
-                           f"({SCHEMA_VERSION}); upgrade cwbp")
+        raise DatasetError(
+            f"{path}: schema version {version} is newer than this cwbp reads "
+            f"({SCHEMA_VERSION}); upgrade cwbp"
+        )
     chain = []
     for v in range(version, SCHEMA_VERSION):
         if v not in _MIGRATIONS:
-            raise DatasetError(f"{path}: schema version {version} is older than {SCHEMA_VERSION} "
-                               f"and no migration from version {v} is registered")
+            raise DatasetError(
+                f"{path}: schema version {version} is older than {SCHEMA_VERSION} "
+                f"and no migration from version {v} is registered"
+            )
         chain.append(_MIGRATIONS[v])
     return chain
 
@@ -82,7 +86,8 @@ def _faults(path: Path, what: str) -> Iterator[None]:
         text = str(exc) or type(exc).__name__
         kind = "truncated file" if "truncated" in text else "corrupt file"
         raise DatasetError(
-            f"{path}: {kind}: {what} failed ({type(exc).__name__}: {text})") from None
+            f"{path}: {kind}: {what} failed ({type(exc).__name__}: {text})"
+        ) from None
 
 
 @dataclass
@@ -112,8 +117,9 @@ def _open(source: str | os.PathLike[str], *, verify: bool | str = False) -> Iter
                 raise DatasetError(f"{path}: not a cwbp dataset (no schema_version attribute)")
             migrations = _chain(path, int(attrs["schema_version"]))
             if not bool(attrs.get("complete", False)):
-                raise DatasetError(f"{path}: incomplete file (no 'complete' attribute): "
-                                   "its writer did not finish")
+                raise DatasetError(
+                    f"{path}: incomplete file (no 'complete' attribute): its writer did not finish"
+                )
             for m in migrations:
                 attrs = m.root(attrs)
             meta = meta_from_attrs(attrs)
@@ -123,8 +129,12 @@ def _open(source: str | os.PathLike[str], *, verify: bool | str = False) -> Iter
 
 
 def _decode(index: np.ndarray) -> np.ndarray:
-    dt = [(n, f"U{index.dtype[n].itemsize}") if index.dtype[n].kind == "S" else
-          (n, index.dtype[n].base, index.dtype[n].shape) for n in index.dtype.names]
+    dt = [
+        (n, f"U{index.dtype[n].itemsize}")
+        if index.dtype[n].kind == "S"
+        else (n, index.dtype[n].base, index.dtype[n].shape)
+        for n in index.dtype.names
+    ]
     return index.astype(dt)
 
 
@@ -134,8 +144,11 @@ def _index(o: _Open, path: Path) -> np.ndarray:
         if o.migrations:  # rebuild from the (migrated) plans themselves
             return _decode(np.array([index_row(_plan(o, path, n)) for n in names], INDEX_DTYPE))
         index = o.f["index"][()]
-        if index.dtype != INDEX_DTYPE or sorted(index["job_id"].astype(str)) != sorted(names) \
-                or len(names) != int(o.attrs.get("n_plans", -1)):
+        if (
+            index.dtype != INDEX_DTYPE
+            or sorted(index["job_id"].astype(str)) != sorted(names)
+            or len(names) != int(o.attrs.get("n_plans", -1))
+        ):
             raise DatasetError(f"{path}: corrupt file: the index does not match the plans")
         return _decode(index)
 
@@ -176,8 +189,12 @@ def read_failures(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
         return [json.loads(s) for s in o.f["failures"].asstr()[()]] if "failures" in o.f else []
 
 
-def iter_plans(path: str | os.PathLike[str], job_ids: Iterable[str] | None = None, *,
-               verify: bool | str = False) -> Iterator[Plan]:
+def iter_plans(
+    path: str | os.PathLike[str],
+    job_ids: Iterable[str] | None = None,
+    *,
+    verify: bool | str = False,
+) -> Iterator[Plan]:
     """Yield plans one at a time (all, or `job_ids` in that order); the file is open meanwhile."""
     p = Path(path)
     with _open(p, verify=verify) as o:
@@ -188,17 +205,26 @@ def iter_plans(path: str | os.PathLike[str], job_ids: Iterable[str] | None = Non
             yield _plan(o, p, job_id)
 
 
-def read_plans(path: str | os.PathLike[str], *, testbed: str | None = None,
-               sequence: str | None = None, feasible: bool | None = None,
-               plan_kind: str | None = None, verify: bool | str = False,
-               ) -> tuple[DatasetMeta, list[Plan]]:
+def read_plans(
+    path: str | os.PathLike[str],
+    *,
+    testbed: str | None = None,
+    sequence: str | None = None,
+    feasible: bool | None = None,
+    plan_kind: str | None = None,
+    verify: bool | str = False,
+) -> tuple[DatasetMeta, list[Plan]]:
     """Meta and the plans matching every given filter (None: no filter), in file order."""
     p = Path(path)
     with _open(p, verify=verify) as o:
         index = _index(o, p)
         keep = np.ones(len(index), dtype=bool)
-        for field, want in (("testbed", testbed), ("sequence", sequence),
-                            ("feasible", feasible), ("plan_kind", plan_kind)):
+        for field, want in (
+            ("testbed", testbed),
+            ("sequence", sequence),
+            ("feasible", feasible),
+            ("plan_kind", plan_kind),
+        ):
             if want is not None:
                 keep &= index[field] == want
         return o.meta, [_plan(o, p, j) for j in index["job_id"][keep]]

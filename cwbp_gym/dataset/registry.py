@@ -86,7 +86,10 @@ def load_registry(path: Path | None = None) -> dict[str, DatasetEntry]:
         if not isinstance(raw["version"], int) or raw["version"] < 1:
             raise RegistryError(f"{where}: version must be an integer >= 1")
         entry = DatasetEntry(
-            name=str(raw["name"]), version=raw["version"], sha256=sha, size=int(raw["size"]),
+            name=str(raw["name"]),
+            version=raw["version"],
+            sha256=sha,
+            size=int(raw["size"]),
             description=str(raw["description"]),
             path=(path.resolve().parents[1] / raw["path"]) if raw.get("path") else None,
             url=raw.get("url"),
@@ -101,8 +104,9 @@ def _looks_like_path(source: str) -> bool:
     return source.endswith((".h5", ".hdf5")) or os.sep in source or "/" in source
 
 
-def resolve(source: str | os.PathLike[str], *, registry: Path | None = None
-            ) -> tuple[Path, str | None]:
+def resolve(
+    source: str | os.PathLike[str], *, registry: Path | None = None
+) -> tuple[Path, str | None]:
     """A dataset name or local path -> (local file, expected sha256 or None for plain paths).
 
     The caller verifies the returned digest when reading (the reader does so). A name whose
@@ -116,8 +120,10 @@ def resolve(source: str | os.PathLike[str], *, registry: Path | None = None
     if entry is None:
         versions = sorted((e for e in entries.values() if e.name == text), key=lambda e: e.version)
         if not versions:
-            raise DatasetError(f"{text}: neither a file nor a published dataset; "
-                               f"published: {sorted(entries) or 'none'}")
+            raise DatasetError(
+                f"{text}: neither a file nor a published dataset; "
+                f"published: {sorted(entries) or 'none'}"
+            )
         entry = versions[-1]
     if entry.path is not None and entry.path.is_file():
         return entry.path, entry.sha256
@@ -149,7 +155,8 @@ def download(entry: DatasetEntry, target: Path) -> Path:
         if n != entry.size or h.hexdigest() != entry.sha256:
             raise DatasetError(
                 f"{entry.url}: download of {entry.id} does not match the registry "
-                f"(size {n} vs {entry.size}, sha256 {h.hexdigest()} vs {entry.sha256})")
+                f"(size {n} vs {entry.size}, sha256 {h.hexdigest()} vs {entry.sha256})"
+            )
         os.replace(tmp, target)
         fsync_dir(target.parent)
     except BaseException:

@@ -17,25 +17,37 @@ from cwbp_gym.dataset.plan import Feasibility, FrameReference, Plan
 __all__ = ["synthetic_layout", "synthetic_plan"]
 
 _EE = ("left_foot", "right_foot", "left_palm", "right_palm")
-_FRAMES = ("torso", "left_palm", "right_palm", "left_knee", "right_knee", "left_foot",
-           "right_foot")
+_FRAMES = ("torso", "left_palm", "right_palm", "left_knee", "right_knee", "left_foot", "right_foot")
 
 
 def synthetic_layout(nu: int = 27) -> RobotLayout:
     """A G1-shaped layout (nq = 7 + nu) with placeholder joint names and +-2.5 rad limits."""
     return RobotLayout(
-        nq=7 + nu, nv=6 + nu, nu=nu, joint_names=tuple(f"joint_{i:02d}" for i in range(nu)),
-        end_effectors=_EE, contact_dims=(6, 6, 3, 3), planning_frames=_FRAMES,
+        nq=7 + nu,
+        nv=6 + nu,
+        nu=nu,
+        joint_names=tuple(f"joint_{i:02d}" for i in range(nu)),
+        end_effectors=_EE,
+        contact_dims=(6, 6, 3, 3),
+        planning_frames=_FRAMES,
         joint_position_limits=tuple((-2.5, 2.5) for _ in range(nu)),
         torque_limits=tuple(88.0 for _ in range(nu)),
     )
 
 
-def synthetic_plan(*, seed: int, layout: RobotLayout, duration: float = 15.0,
-                   rate: float = 50.0, phase_duration: float = 3.0, testbed: str = "Synthetic",
-                   sequence: str = "walk", knee_style: str = "default",
-                   initial_base_xy: tuple[float, float] = (-0.8, 0.0),
-                   job_spec: str | None = None) -> Plan:
+def synthetic_plan(
+    *,
+    seed: int,
+    layout: RobotLayout,
+    duration: float = 15.0,
+    rate: float = 50.0,
+    phase_duration: float = 3.0,
+    testbed: str = "Synthetic",
+    sequence: str = "walk",
+    knee_style: str = "default",
+    initial_base_xy: tuple[float, float] = (-0.8, 0.0),
+    job_spec: str | None = None,
+) -> Plan:
     """A deterministic function of its arguments: T = duration * rate + 1 knots."""
     rng = np.random.default_rng(seed)
     T = round(duration * rate) + 1
@@ -78,28 +90,51 @@ def synthetic_plan(*, seed: int, layout: RobotLayout, duration: float = 15.0,
         base = np.array([x0, y0, 0.3 + 0.1 * k])
         cp = base + np.cumsum(rng.normal(0.0, 0.05, (P, 4, 3)), axis=1)  # (S=P, d+1=4, 3) [m]
         cp[:, :, 0] += np.linspace(0, 1.6, P)[:, None]
-        refs[frame] = FrameReference(control_points=cp,
-                                     segment_times=np.linspace(0.0, t[-1], P + 1))
+        refs[frame] = FrameReference(
+            control_points=cp, segment_times=np.linspace(0.0, t[-1], P + 1)
+        )
     feasible = bool(rng.random() < 0.8)
     pen = float(rng.uniform(0, 0.02) if feasible else rng.uniform(0.03, 0.1))
     spec = job_spec or json.dumps({"seed": seed, "synthetic": True}, sort_keys=True)
     digest = hashlib.sha256(spec.encode()).hexdigest()
     return Plan(
-        job_id=digest[:16], spec_hash=digest, job_spec=spec, testbed=testbed,
-        sequence=sequence, knee_style=knee_style,
-        initial_base_xy=np.array(initial_base_xy, dtype=float), seed=seed, plan_kind="synthetic",
-        t=t, q=q, v=v, tau=tau, com=q[:, :3] + np.array([0.0, 0.0, 0.05]),
-        contact_forces=forces, phase_index=phase_index, active_contacts=active,
-        contact_normals=normals, frame_refs=refs,
+        job_id=digest[:16],
+        spec_hash=digest,
+        job_spec=spec,
+        testbed=testbed,
+        sequence=sequence,
+        knee_style=knee_style,
+        initial_base_xy=np.array(initial_base_xy, dtype=float),
+        seed=seed,
+        plan_kind="synthetic",
+        t=t,
+        q=q,
+        v=v,
+        tau=tau,
+        com=q[:, :3] + np.array([0.0, 0.0, 0.05]),
+        contact_forces=forces,
+        phase_index=phase_index,
+        active_contacts=active,
+        contact_normals=normals,
+        frame_refs=refs,
         feasibility=Feasibility(
-            feasible=feasible, reason="" if feasible else f"penetration {pen:.3f} m > 0.025 m",
-            dynamics_defect=float(rng.uniform(1e-6, 1e-4)), max_penetration=pen,
-            joint_limit_violation=0.0, torque_limit_violation=0.0,
-            friction_cone_violation=0.0),
-        solve_times={"stage1": float(rng.uniform(5, 20)), "stage2": float(rng.uniform(50, 120)),
-                     "stage3_pass1": float(rng.uniform(20, 60)),
-                     "stage3_pass2": float(rng.uniform(20, 90))},
-        solver_iterations={"stage2": int(rng.integers(5, 40)),
-                           "stage3_pass1": int(rng.integers(10, 80)),
-                           "stage3_pass2": int(rng.integers(10, 80))},
+            feasible=feasible,
+            reason="" if feasible else f"penetration {pen:.3f} m > 0.025 m",
+            dynamics_defect=float(rng.uniform(1e-6, 1e-4)),
+            max_penetration=pen,
+            joint_limit_violation=0.0,
+            torque_limit_violation=0.0,
+            friction_cone_violation=0.0,
+        ),
+        solve_times={
+            "stage1": float(rng.uniform(5, 20)),
+            "stage2": float(rng.uniform(50, 120)),
+            "stage3_pass1": float(rng.uniform(20, 60)),
+            "stage3_pass2": float(rng.uniform(20, 90)),
+        },
+        solver_iterations={
+            "stage2": int(rng.integers(5, 40)),
+            "stage3_pass1": int(rng.integers(10, 80)),
+            "stage3_pass2": int(rng.integers(10, 80)),
+        },
     )

@@ -35,8 +35,14 @@ class DatasetWriter:
     ...     w.add(plan)
     """
 
-    def __init__(self, path: str | os.PathLike[str], meta: DatasetMeta, *,
-                 overwrite: bool = False, sidecar: bool = True) -> None:
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        meta: DatasetMeta,
+        *,
+        overwrite: bool = False,
+        sidecar: bool = True,
+    ) -> None:
         self.path = Path(path)
         if self.path.exists() and not overwrite:
             raise DatasetError(f"{self.path}: already exists (pass overwrite=True to replace it)")
@@ -46,8 +52,9 @@ class DatasetWriter:
         self._sidecar = sidecar
         self._rows: list[tuple] = []
         self._failures: list[str] = []
-        fd, tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.name}.",
-                                   suffix=".tmp")
+        fd, tmp = tempfile.mkstemp(
+            dir=self.path.parent, prefix=f".{self.path.name}.", suffix=".tmp"
+        )
         os.close(fd)
         self._tmp = Path(tmp)
         # v110: superblock v3 + object header v2, whose metadata carry checksums too.
@@ -82,11 +89,15 @@ class DatasetWriter:
         try:
             f = self._h5
             index = np.array(self._rows, dtype=INDEX_DTYPE)
-            index = index[np.argsort(index, order=["testbed", "sequence", "knee_style", "job_id"],
-                                     kind="stable")]
+            index = index[
+                np.argsort(
+                    index, order=["testbed", "sequence", "knee_style", "job_id"], kind="stable"
+                )
+            ]
             f.create_dataset("index", data=index)
-            f.create_dataset("failures", data=np.array(self._failures, dtype=object),
-                             dtype=h5py.string_dtype())
+            f.create_dataset(
+                "failures", data=np.array(self._failures, dtype=object), dtype=h5py.string_dtype()
+            )
             f.attrs["n_plans"] = len(self._rows)
             f.attrs["complete"] = True
             f.close()
@@ -114,8 +125,9 @@ class DatasetWriter:
     def __enter__(self) -> DatasetWriter:
         return self
 
-    def __exit__(self, et: type[BaseException] | None, e: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self, et: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None
+    ) -> None:
         if et is None:
             self.close()
         else:
@@ -128,8 +140,9 @@ def _stamped(meta: DatasetMeta) -> DatasetMeta:
     return replace(meta, created=utc_now())
 
 
-def write_dataset(path: str | os.PathLike[str], meta: DatasetMeta, plans: list[Plan], *,
-                  overwrite: bool = False) -> Path:
+def write_dataset(
+    path: str | os.PathLike[str], meta: DatasetMeta, plans: list[Plan], *, overwrite: bool = False
+) -> Path:
     """Write `plans` to a new dataset file at `path` in one go."""
     with DatasetWriter(path, meta, overwrite=overwrite) as w:
         for plan in plans:

@@ -23,8 +23,10 @@ from cwbp_planner.jobs import JobSpec, PlannerDescription
 
 
 def _cfg() -> tuple[float, float]:
-    return (float(os.environ.get("CWBP_FAKE_DURATION", "3")),
-            float(os.environ.get("CWBP_FAKE_RATE", "20")))
+    return (
+        float(os.environ.get("CWBP_FAKE_DURATION", "3")),
+        float(os.environ.get("CWBP_FAKE_RATE", "20")),
+    )
 
 
 def describe_planner() -> PlannerDescription:
@@ -61,28 +63,57 @@ def run_job(spec: JobSpec) -> Plan:
     if os.environ.get("CWBP_FAKE_RAISE") == str(spec.trial):
         raise PlanInfeasible("fake planner gives up", stage="stage3")
     duration, rate = _cfg()
-    return synthetic_plan(seed=spec.seed, layout=synthetic_layout(), duration=duration,
-                          rate=rate, testbed=spec.testbed, sequence=spec.sequence,
-                          knee_style=spec.knee_style, initial_base_xy=spec.initial_base_xy,
-                          job_spec=spec.to_json())
+    return synthetic_plan(
+        seed=spec.seed,
+        layout=synthetic_layout(),
+        duration=duration,
+        rate=rate,
+        testbed=spec.testbed,
+        sequence=spec.sequence,
+        knee_style=spec.knee_style,
+        initial_base_xy=spec.initial_base_xy,
+        job_spec=spec.to_json(),
+    )
 
 
 # ---- shared by the test_build_* files (loaded by path: pytest runs in importlib mode) ----
 
 FAKE_JOB = f"{Path(__file__).resolve()}:run_job"
 TARGETS = [
-    {"testbed": "Hole", "sequence": "step_over", "knee_styles": ["in", "out"],
-     "spawn_domain": [[-1.0, -0.8], [-0.1, 0.1]], "testbed_hash": "1" * 64,
-     "sequence_hash": "2" * 64},
-    {"testbed": "Hole", "sequence": "step_on", "knee_styles": ["in"],
-     "spawn_domain": [[-1.0, -0.8], [-0.1, 0.1]], "testbed_hash": "1" * 64,
-     "sequence_hash": "3" * 64},
-    {"testbed": "TiltedStairs", "sequence": "opposing", "knee_styles": ["in"],
-     "spawn_domain": [[-0.6, -0.4], [-0.05, 0.05]], "testbed_hash": "4" * 64,
-     "sequence_hash": "5" * 64},
+    {
+        "testbed": "Hole",
+        "sequence": "step_over",
+        "knee_styles": ["in", "out"],
+        "spawn_domain": [[-1.0, -0.8], [-0.1, 0.1]],
+        "testbed_hash": "1" * 64,
+        "sequence_hash": "2" * 64,
+    },
+    {
+        "testbed": "Hole",
+        "sequence": "step_on",
+        "knee_styles": ["in"],
+        "spawn_domain": [[-1.0, -0.8], [-0.1, 0.1]],
+        "testbed_hash": "1" * 64,
+        "sequence_hash": "3" * 64,
+    },
+    {
+        "testbed": "TiltedStairs",
+        "sequence": "opposing",
+        "knee_styles": ["in"],
+        "spawn_domain": [[-0.6, -0.4], [-0.05, 0.05]],
+        "testbed_hash": "4" * 64,
+        "sequence_hash": "5" * 64,
+    },
 ]
-ENV_VARS = ("CWBP_FAKE_SLEEP", "CWBP_FAKE_CRASH", "CWBP_FAKE_HANG", "CWBP_FAKE_RAISE",
-            "CWBP_FAKE_DURATION", "CWBP_FAKE_RATE", "CWBP_FAKE_ROBOT_HASH")
+ENV_VARS = (
+    "CWBP_FAKE_SLEEP",
+    "CWBP_FAKE_CRASH",
+    "CWBP_FAKE_HANG",
+    "CWBP_FAKE_RAISE",
+    "CWBP_FAKE_DURATION",
+    "CWBP_FAKE_RATE",
+    "CWBP_FAKE_ROBOT_HASH",
+)
 
 
 def clean_env(monkeypatch, markers: Path) -> None:

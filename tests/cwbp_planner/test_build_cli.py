@@ -14,8 +14,9 @@ from cwbp_gym.dataset import load_dataset, read_index, read_meta, write_dataset
 from cwbp_gym.dataset.checksum import sidecar_path
 from cwbp_planner.cli import build_parser, main
 
-_spec = importlib.util.spec_from_file_location("build_fake_job_cli",
-                                               Path(__file__).with_name("build_fake_job.py"))
+_spec = importlib.util.spec_from_file_location(
+    "build_fake_job_cli", Path(__file__).with_name("build_fake_job.py")
+)
 fake = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(fake)
 
@@ -29,9 +30,23 @@ def build(tmp_path: Path, name: str, trials: int, *extra: str) -> Path:
     targets = tmp_path / "targets.json"
     targets.write_text(json.dumps(fake.TARGETS))
     out = tmp_path / f"{name}.h5"
-    rc = main(["build-dataset", "--targets", str(targets), "--trials", str(trials),
-               "--out", str(out), "--executor", "serial", "--job-fn", fake.FAKE_JOB,
-               "--no-progress", *extra])
+    rc = main(
+        [
+            "build-dataset",
+            "--targets",
+            str(targets),
+            "--trials",
+            str(trials),
+            "--out",
+            str(out),
+            "--executor",
+            "serial",
+            "--job-fn",
+            fake.FAKE_JOB,
+            "--no-progress",
+            *extra,
+        ]
+    )
     assert rc == 0
     return out
 
@@ -68,8 +83,9 @@ def test_validate_passes_good_files_and_flags_bad_ones(tmp_path: Path, capsys) -
     assert "OK (4 plans checked, 0 problems)" in capsys.readouterr().out
     ds = load_dataset(out, feasible=None)
     plan = ds[0]
-    lying = dataclasses.replace(plan, feasibility=dataclasses.replace(
-        plan.feasibility, joint_limit_violation=0.5))
+    lying = dataclasses.replace(
+        plan, feasibility=dataclasses.replace(plan.feasibility, joint_limit_violation=0.5)
+    )
     bad = write_dataset(tmp_path / "bad-v1.h5", ds.meta, [lying])
     assert main(["validate", str(bad)]) == 1
     assert "joint_limit_violation stored 0.5, recomputed 0" in capsys.readouterr().out
@@ -100,8 +116,7 @@ def test_merge_dedupes_and_refuses_other_robots(tmp_path: Path, monkeypatch, cap
     ids = list(read_index(merged, verify=True)["job_id"])
     assert len(ids) == len(set(ids)) == len(read_index(b))  # a is a subset of b
     assert f"{len(read_index(a))} duplicates dropped" in capsys.readouterr().out
-    assert [m["name"] for m in read_meta(merged).extra["merged_from"]] == ["team-a-v1",
-                                                                          "team-b-v1"]
+    assert [m["name"] for m in read_meta(merged).extra["merged_from"]] == ["team-a-v1", "team-b-v1"]
     monkeypatch.setenv("CWBP_FAKE_ROBOT_HASH", "other-robot")
     c = build(tmp_path, "team-c-v1", 1)
     assert main(["merge", str(a), str(c), "-o", str(tmp_path / "no-v1.h5")]) == 2
@@ -115,8 +130,18 @@ def test_clear_errors_for_bad_input(tmp_path: Path, capsys) -> None:
     assert "no such dataset file" in capsys.readouterr().err
     targets = tmp_path / "t.json"
     targets.write_text("[]")
-    rc = main(["build-dataset", "--targets", str(targets), "--out",
-               str(tmp_path / "x-v1.h5"), "--executor", "serial",
-               "--job-fn", "cwbp_planner.no_such_module:run_job"])
+    rc = main(
+        [
+            "build-dataset",
+            "--targets",
+            str(targets),
+            "--out",
+            str(tmp_path / "x-v1.h5"),
+            "--executor",
+            "serial",
+            "--job-fn",
+            "cwbp_planner.no_such_module:run_job",
+        ]
+    )
     err = capsys.readouterr().err
     assert rc == 2 and "no_such_module" in err and "Traceback" not in err

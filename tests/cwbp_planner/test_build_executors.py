@@ -12,8 +12,9 @@ from cwbp_planner.build import build_dataset, build_meta
 from cwbp_planner.executors import ProcessExecutor, RayExecutor, SerialExecutor
 from cwbp_planner.jobs import Target, describe_job_module, expand_jobs
 
-_spec = importlib.util.spec_from_file_location("build_fake_job_exec",
-                                               Path(__file__).with_name("build_fake_job.py"))
+_spec = importlib.util.spec_from_file_location(
+    "build_fake_job_exec", Path(__file__).with_name("build_fake_job.py")
+)
 fake = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(fake)
 TARGETS = [Target.from_dict(d) for d in fake.TARGETS]
@@ -27,8 +28,14 @@ def _env(monkeypatch, tmp_path: Path) -> None:
 def _build(out: Path, executor, trials: int = 2) -> tuple:
     desc = describe_job_module(fake.FAKE_JOB)
     specs = expand_jobs(TARGETS, trials=trials, planner_config=desc.planner_config)
-    report = build_dataset(specs=specs, out=out, job_fn=fake.FAKE_JOB, executor=executor,
-                           meta=build_meta(desc, TARGETS, "build-test-v1"), progress=False)
+    report = build_dataset(
+        specs=specs,
+        out=out,
+        job_fn=fake.FAKE_JOB,
+        executor=executor,
+        meta=build_meta(desc, TARGETS, "build-test-v1"),
+        progress=False,
+    )
     return specs, report
 
 
@@ -40,8 +47,7 @@ def _assert_same(a: Path, b: Path) -> None:
 
 def test_process_pool_matches_serial(tmp_path: Path) -> None:
     specs, rs = _build(tmp_path / "serial.h5", SerialExecutor())
-    _, rp = _build(tmp_path / "pool.h5",
-                   ProcessExecutor(workers=2, job_timeout=60, max_retries=0))
+    _, rp = _build(tmp_path / "pool.h5", ProcessExecutor(workers=2, job_timeout=60, max_retries=0))
     assert rs.n_plans == rp.n_plans == len(specs) == 8
     _assert_same(tmp_path / "serial.h5", tmp_path / "pool.h5")
     assert not (tmp_path / "pool.h5.parts").exists()  # journal removed once assembled
@@ -59,8 +65,9 @@ def test_crash_hang_and_error_are_recorded_not_fatal(tmp_path: Path, monkeypatch
     monkeypatch.setenv("CWBP_FAKE_CRASH", "once:0")  # trial 0 crashes once, then succeeds
     monkeypatch.setenv("CWBP_FAKE_HANG", "once:1")  # trial 1 hangs once: killed, resubmitted
     monkeypatch.setenv("CWBP_FAKE_RAISE", "2")  # trial 2 raises: recorded, not retried
-    specs, r = _build(tmp_path / "ds.h5",
-                      ProcessExecutor(workers=2, job_timeout=1.0, max_retries=1), trials=3)
+    specs, r = _build(
+        tmp_path / "ds.h5", ProcessExecutor(workers=2, job_timeout=1.0, max_retries=1), trials=3
+    )
     n_trial2 = sum(s.trial == 2 for s in specs)
     assert r.n_plans == len(specs) - n_trial2 and r.failed == n_trial2
     assert r.retries == 2 * sum(s.trial == 0 for s in specs)  # every trial-0 and trial-1 job
@@ -71,8 +78,9 @@ def test_crash_hang_and_error_are_recorded_not_fatal(tmp_path: Path, monkeypatch
 
 def test_retry_cap(tmp_path: Path, monkeypatch) -> None:
     monkeypatch.setenv("CWBP_FAKE_CRASH", "always:0")
-    specs, r = _build(tmp_path / "ds.h5",
-                      ProcessExecutor(workers=2, job_timeout=30, max_retries=1), trials=2)
+    specs, r = _build(
+        tmp_path / "ds.h5", ProcessExecutor(workers=2, job_timeout=30, max_retries=1), trials=2
+    )
     n_crash = sum(s.trial == 0 for s in specs)
     assert r.failed == n_crash and r.n_plans == len(specs) - n_crash
     fails = read_failures(tmp_path / "ds.h5")

@@ -15,8 +15,9 @@ import pytest
 from cwbp_gym.dataset import read_index
 from cwbp_planner.jobs import Target, describe_job_module, expand_jobs
 
-_spec = importlib.util.spec_from_file_location("build_fake_job_resume",
-                                               Path(__file__).with_name("build_fake_job.py"))
+_spec = importlib.util.spec_from_file_location(
+    "build_fake_job_resume", Path(__file__).with_name("build_fake_job.py")
+)
 fake = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(fake)
 TRIALS = 4
@@ -28,16 +29,32 @@ def _env(monkeypatch, tmp_path: Path) -> None:
 
 
 def _cmd(targets: Path, out: Path, *extra: str) -> list[str]:
-    return [sys.executable, "-m", "cwbp_planner.cli", "build-dataset", "--targets", str(targets),
-            "--trials", str(TRIALS), "--out", str(out), "--workers", "2", "--job-fn",
-            fake.FAKE_JOB, "--no-progress", *extra]
+    return [
+        sys.executable,
+        "-m",
+        "cwbp_planner.cli",
+        "build-dataset",
+        "--targets",
+        str(targets),
+        "--trials",
+        str(TRIALS),
+        "--out",
+        str(out),
+        "--workers",
+        "2",
+        "--job-fn",
+        fake.FAKE_JOB,
+        "--no-progress",
+        *extra,
+    ]
 
 
 def _expected_ids() -> set[str]:
     desc = describe_job_module(fake.FAKE_JOB)
     targets = [Target.from_dict(d) for d in fake.TARGETS]
-    return {s.job_id for s in expand_jobs(targets, trials=TRIALS,
-                                          planner_config=desc.planner_config)}
+    return {
+        s.job_id for s in expand_jobs(targets, trials=TRIALS, planner_config=desc.planner_config)
+    }
 
 
 def _start_and_wait(tmp_path: Path, n_parts: int) -> tuple[subprocess.Popen, Path, Path]:
@@ -47,8 +64,13 @@ def _start_and_wait(tmp_path: Path, n_parts: int) -> tuple[subprocess.Popen, Pat
     targets.write_text(json.dumps(fake.TARGETS))
     out = tmp_path / "kill-test-v1.h5"
     env = {**os.environ, "CWBP_FAKE_SLEEP": "0.3"}
-    proc = subprocess.Popen(_cmd(targets, out), env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, start_new_session=True)
+    proc = subprocess.Popen(
+        _cmd(targets, out),
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
     parts = out.with_name(out.name + ".parts")
     deadline = time.monotonic() + 60
     while len(list(parts.glob("*.h5"))) < n_parts:
@@ -59,8 +81,9 @@ def _start_and_wait(tmp_path: Path, n_parts: int) -> tuple[subprocess.Popen, Pat
 
 
 def _finish(targets: Path, out: Path) -> None:
-    done = subprocess.run(_cmd(targets, out, "--resume"), capture_output=True, text=True,
-                          timeout=120)
+    done = subprocess.run(
+        _cmd(targets, out, "--resume"), capture_output=True, text=True, timeout=120
+    )
     assert done.returncode == 0, done.stderr
     ids = list(read_index(out, verify=True)["job_id"])
     assert len(ids) == len(set(ids)) and set(ids) == _expected_ids()

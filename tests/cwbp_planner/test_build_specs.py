@@ -20,8 +20,9 @@ from cwbp_planner.jobs import (
     stamp,
 )
 
-_spec = importlib.util.spec_from_file_location("build_fake_job_specs",
-                                               Path(__file__).with_name("build_fake_job.py"))
+_spec = importlib.util.spec_from_file_location(
+    "build_fake_job_specs", Path(__file__).with_name("build_fake_job.py")
+)
 fake = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(fake)
 TARGETS = [Target.from_dict(d) for d in fake.TARGETS]

@@ -14,19 +14,28 @@ LAYOUT = synthetic_layout()
 
 def make_meta(name: str = "unit-test-v1", robot_hash: str = "robot-a") -> DatasetMeta:
     return DatasetMeta(
-        name=name, layout=LAYOUT, robot_model_hash=robot_hash,
-        planner_config={"phase_duration_s": 3.0}, testbed_hashes={"Hole": "a" * 64},
-        sequence_hashes={"Hole/step_over": "b" * 64}, package_version="0.1.0",
+        name=name,
+        layout=LAYOUT,
+        robot_model_hash=robot_hash,
+        planner_config={"phase_duration_s": 3.0},
+        testbed_hashes={"Hole": "a" * 64},
+        sequence_hashes={"Hole/step_over": "b" * 64},
+        package_version="0.1.0",
         git_revision="deadbeef",
     )
 
 
 def make_plans(n: int = 4, duration: float = 6.0, offset: int = 0) -> list[Plan]:
     return [
-        synthetic_plan(seed=offset + i, layout=LAYOUT, duration=duration, rate=25.0,
-                       testbed="Hole" if i % 2 else "TiltedStairs",
-                       sequence="step_over" if i % 2 else "opposing",
-                       initial_base_xy=(-1.0 + 0.1 * i, 0.05 * i))
+        synthetic_plan(
+            seed=offset + i,
+            layout=LAYOUT,
+            duration=duration,
+            rate=25.0,
+            testbed="Hole" if i % 2 else "TiltedStairs",
+            sequence="step_over" if i % 2 else "opposing",
+            initial_base_xy=(-1.0 + 0.1 * i, 0.05 * i),
+        )
         for i in range(n)
     ]
 

@@ -13,8 +13,9 @@ from cwbp_gym.errors import DatasetError
 
 def test_merge_dedupes_and_unites(tmp_path: Path, make_meta, make_plans) -> None:
     a = write_dataset(tmp_path / "a.h5", make_meta("a-v1"), make_plans(3))
-    meta_b = dataclasses.replace(make_meta("b-v1"), planner_config={"other": 1},
-                                 testbed_hashes={"Cave": "c" * 64})
+    meta_b = dataclasses.replace(
+        make_meta("b-v1"), planner_config={"other": 1}, testbed_hashes={"Cave": "c" * 64}
+    )
     b = write_dataset(tmp_path / "b.h5", meta_b, make_plans(3, offset=1))
     r = merge_datasets([a, b], tmp_path / "m.h5", name="m-v1")
     assert (r.n_plans, r.n_duplicates) == (4, 2)

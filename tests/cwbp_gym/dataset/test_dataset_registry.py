@@ -20,11 +20,21 @@ def _registry(root: Path, body: str) -> Path:
     return path
 
 
-def _entry(name: str, version: int, file: Path, *, key: str, value: str,
-           sha: str | None = None, size: int | None = None) -> str:
-    return (f'[[dataset]]\nname = "{name}"\nversion = {version}\n'
-            f'sha256 = "{sha or sha256_file(file)}"\nsize = {size or file.stat().st_size}\n'
-            f'{key} = "{value}"\ndescription = "test"\n')
+def _entry(
+    name: str,
+    version: int,
+    file: Path,
+    *,
+    key: str,
+    value: str,
+    sha: str | None = None,
+    size: int | None = None,
+) -> str:
+    return (
+        f'[[dataset]]\nname = "{name}"\nversion = {version}\n'
+        f'sha256 = "{sha or sha256_file(file)}"\nsize = {size or file.stat().st_size}\n'
+        f'{key} = "{value}"\ndescription = "test"\n'
+    )
 
 
 @pytest.fixture
@@ -37,8 +47,11 @@ def test_local_entry_by_id_and_latest_name(tmp_path: Path, dataset_file: Path, m
     (tmp_path / "datasets").mkdir()
     shipped = tmp_path / "datasets" / "demo-v2.h5"
     shutil.copyfile(dataset_file, shipped)
-    reg = _registry(tmp_path, _entry("demo", 1, shipped, key="path", value="datasets/x.h5")
-                    + _entry("demo", 2, shipped, key="path", value="datasets/demo-v2.h5"))
+    reg = _registry(
+        tmp_path,
+        _entry("demo", 1, shipped, key="path", value="datasets/x.h5")
+        + _entry("demo", 2, shipped, key="path", value="datasets/demo-v2.h5"),
+    )
     monkeypatch.setenv("CWBP_DATASET_REGISTRY", str(reg))
     assert resolve("demo") == (shipped, sha256_file(shipped))
     assert resolve("demo-v2")[0] == shipped
@@ -53,8 +66,9 @@ def test_local_entry_by_id_and_latest_name(tmp_path: Path, dataset_file: Path, m
         load_dataset("demo-v2")
 
 
-def test_download_is_verified_and_cached(tmp_path: Path, dataset_file: Path, cache: Path,
-                                         monkeypatch) -> None:
+def test_download_is_verified_and_cached(
+    tmp_path: Path, dataset_file: Path, cache: Path, monkeypatch
+) -> None:
     url = dataset_file.as_uri()
     reg = _registry(tmp_path, _entry("remote", 1, dataset_file, key="url", value=url))
     monkeypatch.setenv("CWBP_DATASET_REGISTRY", str(reg))
@@ -64,11 +78,15 @@ def test_download_is_verified_and_cached(tmp_path: Path, dataset_file: Path, cac
     assert len(load_dataset("remote", feasible=None)) == 4
 
 
-def test_bad_downloads_leave_nothing_behind(tmp_path: Path, dataset_file: Path, cache: Path,
-                                            monkeypatch) -> None:
+def test_bad_downloads_leave_nothing_behind(
+    tmp_path: Path, dataset_file: Path, cache: Path, monkeypatch
+) -> None:
     url = dataset_file.as_uri()
-    reg = _registry(tmp_path, _entry("bad", 1, dataset_file, key="url", value=url, sha="0" * 64)
-                    + _entry("gone", 1, dataset_file, key="url", value=url + ".missing"))
+    reg = _registry(
+        tmp_path,
+        _entry("bad", 1, dataset_file, key="url", value=url, sha="0" * 64)
+        + _entry("gone", 1, dataset_file, key="url", value=url + ".missing"),
+    )
     monkeypatch.setenv("CWBP_DATASET_REGISTRY", str(reg))
     with pytest.raises(DatasetError, match="does not match the registry"):
         resolve("bad")
@@ -77,12 +95,17 @@ def test_bad_downloads_leave_nothing_behind(tmp_path: Path, dataset_file: Path, 
     assert list((cache / "datasets").iterdir()) == []
 
 
-@pytest.mark.parametrize("body, fault", [
-    ("[[dataset]\n", "invalid TOML"),
-    ('[[dataset]]\nname = "x"\n', "missing"),
-    ('[[dataset]]\nname="x"\nversion=1\nsha256="12"\nsize=1\npath="a"\ndescription=""\n',
-     "64 hex"),
-])
+@pytest.mark.parametrize(
+    "body, fault",
+    [
+        ("[[dataset]\n", "invalid TOML"),
+        ('[[dataset]]\nname = "x"\n', "missing"),
+        (
+            '[[dataset]]\nname="x"\nversion=1\nsha256="12"\nsize=1\npath="a"\ndescription=""\n',
+            "64 hex",
+        ),
+    ],
+)
 def test_malformed_registry(tmp_path: Path, body: str, fault: str) -> None:
     reg = _registry(tmp_path, body)
     with pytest.raises(RegistryError, match=fault) as info:

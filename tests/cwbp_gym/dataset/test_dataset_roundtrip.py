@@ -53,8 +53,10 @@ def test_kinematic_plan_without_torques_round_trips(tmp_path: Path, layout, make
 
 def test_writer_rejects_plans_off_the_layout(tmp_path: Path, plans, make_meta) -> None:
     bad = dataclasses.replace(plans[0], q=plans[0].q[:, :-1])
-    with pytest.raises(DatasetError, match=r"q has shape"), \
-            DatasetWriter(tmp_path / "x.h5", make_meta()) as w:
+    with (
+        pytest.raises(DatasetError, match=r"q has shape"),
+        DatasetWriter(tmp_path / "x.h5", make_meta()) as w,
+    ):
         w.add(bad)
     assert list(tmp_path.iterdir()) == []  # the aborted temp file is gone, nothing published
 
@@ -106,6 +108,7 @@ def test_docs_name_every_stored_field(dataset_file: Path) -> None:
             elif len(parts) == 3:
                 names.add(parts[2])
             names.update(obj.attrs)
+
         f["plans"].visititems(visit)
         names.update(next(iter(f["plans"].values())).attrs)
     missing = sorted(n for n in names if not re.search(rf"[`/]{re.escape(n)}`", docs))
