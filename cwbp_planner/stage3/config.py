@@ -67,6 +67,14 @@ class Stage3Config:
     #: penetrations: hard constraints from 10 cm deep made CSQP diverge), then hard.
     collision_penalty_iters: int = 0
     w_collision_penalty: float = 1e4
+    #: Pass-2 retry as a continuation when the first pass 2 ends with gaps or constraint
+    #: violation above ``pass2_retry_gap``: in round r of R the bound of a pair that pass 1
+    #: left at d₁ < bound is d₁ + r/R (bound − d₁), ``collision_round_iters`` CSQP
+    #: iterations per early round and ``max_iter_pass2`` in the last. Each of the two
+    #: solved plans the other lost (hole_step_on at two spawns). 1 = no retry.
+    collision_rounds: int = 3
+    collision_round_iters: int = 8
+    pass2_retry_gap: float = 1e-2
     #: ADMM iterations per QP in pass 2 (its QPs carry the collision rows).
     max_qp_iters_pass2: int = 50
     #: Keep the IK reference postures (the seed and x_reg target) collision-free too:

@@ -12,7 +12,7 @@ collision constraints ``d(A, B) >= margin`` (eq. 9, `collision_residual`).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import crocoddyl
@@ -199,10 +199,12 @@ def knot_model(
     terminal: bool = False,
     collision_pairs: Sequence[int] = (),
     collision_penalty: float = 0.0,
+    collision_lower: Mapping[int, float] | None = None,
 ) -> crocoddyl.IntegratedActionModelEuler:
     """The action model of the knot at time ``t`` [s] (``collision_pairs``: geometry pair
     ids constrained at this knot; with ``collision_penalty`` > 0 they are a quadratic
-    barrier cost of that weight [1/m²] instead of hard constraints)."""
+    barrier cost of that weight [1/m²] instead of hard constraints; ``collision_lower``
+    overrides a pair's lower bound [m], the margin less its contact allowance)."""
     state, nu, m = ctx.state, ctx.actuation.nu, ctx.model
     k_phase = problem.phase_at(t)
     phase = problem.phases[k_phase]
@@ -260,6 +262,10 @@ def knot_model(
         n = len(collision_pairs)
         allow = pair_allowances(ctx, problem.phases, t)
         lower = np.array([cfg.collision_margin - allow.get(p, 0.0) for p in collision_pairs])
+        if collision_lower:
+            lower = np.array(
+                [collision_lower.get(p, b) for p, b in zip(collision_pairs, lower, strict=True)]
+            )
         residual = ResidualModelCollisionDistances(state, nu, ctx.geometry, collision_pairs)
         if collision_penalty > 0.0:
             barrier = crocoddyl.ActivationModelQuadraticBarrier(

@@ -121,23 +121,69 @@ def active_collision_pairs(
     return active
 
 
-def build_shooting_problem(ctx, cfg, problem, ts, pairs_per_knot=None, penalty: float = 0.0):
-    pairs_per_knot = pairs_per_knot or [[] for _ in ts]
-    running = [
-        knot_model(
-            ctx, cfg, problem, t, collision_pairs=pairs_per_knot[k], collision_penalty=penalty
-        )
-        for k, t in enumerate(ts[:-1])
-    ]
-    terminal = knot_model(
-        ctx,
-        cfg,
-        problem,
-        ts[-1],
-        terminal=True,
-        collision_pairs=pairs_per_knot[-1],
-        collision_penalty=penalty,
+def _consistent(stats: PassStats, tol: float) -> bool:
+    return stats.gap_norm <= tol and stats.constraint_norm <= tol
+
+
+def _collision_pass(ctx, cfg, cfg2, problem, ts, xs, us, active, rounds: int, stats: PassStats):
+    """Pass 2 from ``(xs, us)`` in ``rounds`` continuation rounds (1 = bounds at once).
+    Returns the solution and its shooting problem; ``stats`` sums the rounds."""
+    start = (
+        _effective_distances(ctx, cfg, problem, ts, np.asarray(xs), active) if rounds > 1 else []
     )
+    for r in range(1, rounds + 1):
+        lower = None
+        if r < rounds:
+            lower = [
+                {p: d + r / rounds * (b - d) for p, (d, b) in row.items() if d < b} for row in start
+            ]
+        shooting = build_shooting_problem(ctx, cfg2, problem, ts, active, lower_per_knot=lower)
+        solver = _solver(shooting, cfg2)
+        iters = cfg.max_iter_pass2 if r == rounds else cfg.collision_round_iters
+        done, spent = stats.iterations, stats.solve_time
+        _run(solver, xs, us, iters, stats)
+        stats.iterations += done
+        stats.solve_time += spent
+        xs, us = [np.array(x) for x in solver.xs], [np.array(u) for u in solver.us]
+    return xs, us, shooting
+
+
+def _effective_distances(ctx, cfg, problem, ts, xs, active) -> list[dict[int, tuple]]:
+    """Per knot, {pair: (distance, bound)} [m] of the active pairs: where each starts and
+    the bound it must reach (the margin less its contact allowance)."""
+    nq = ctx.model.nq
+    out = []
+    for t, x, ids in zip(ts, xs, active, strict=True):
+        allow = pair_allowances(ctx, problem.phases, t)
+        d = pair_distances(ctx, x[:nq], list(ids)) if ids else []
+        out.append(
+            {
+                p: (float(di), cfg.collision_margin - allow.get(p, 0.0))
+                for p, di in zip(ids, d, strict=True)
+            }
+        )
+    return out
+
+
+def build_shooting_problem(
+    ctx, cfg, problem, ts, pairs_per_knot=None, penalty: float = 0.0, lower_per_knot=None
+):
+    pairs_per_knot = pairs_per_knot or [[] for _ in ts]
+    lower_per_knot = lower_per_knot or [None for _ in ts]
+    models = [
+        knot_model(
+            ctx,
+            cfg,
+            problem,
+            t,
+            terminal=k == len(ts) - 1,
+            collision_pairs=pairs_per_knot[k],
+            collision_penalty=penalty,
+            collision_lower=lower_per_knot[k],
+        )
+        for k, t in enumerate(ts)
+    ]
+    running, terminal = models[:-1], models[-1]
     return crocoddyl.ShootingProblem(np.asarray(problem.x0), running, terminal)
 
 
@@ -152,10 +198,15 @@ def _forces(ctx, shooting, xs, us, frames) -> dict[str, np.ndarray]:
 
 
 def solve_stage3(
-    problem: Stage3Problem, cfg: Stage3Config, ctx: RobotContext | None = None
+    problem: Stage3Problem,
+    cfg: Stage3Config,
+    ctx: RobotContext | None = None,
+    *,
+    pass1: tuple[list[np.ndarray], list[np.ndarray]] | None = None,
 ) -> Stage3Result:
     """Solve Stage 3 for ``problem`` (the seed: IK reference states and quasi-static
-    torques)."""
+    torques). ``pass1``: a pass-1 solution ``(xs, us)`` to start pass 2 from instead of
+    solving pass 1 again."""
     ctx = ctx or RobotContext.build(problem.obstacles)
     ts = problem.knot_times(cfg.dt)
     xs0 = [np.asarray(problem.state_reference(t), dtype=float) for t in ts]
@@ -165,7 +216,9 @@ def solve_stage3(
     passes: dict[str, PassStats] = {}
 
     xs, us = xs0, us0
-    if cfg.dynamic_pass:
+    if pass1 is not None:
+        xs, us = [np.array(x) for x in pass1[0]], [np.array(u) for u in pass1[1]]
+    elif cfg.dynamic_pass:
         stats = passes.setdefault("pass1", PassStats())
         solver = _solver(shooting, cfg)
         _run(solver, xs, us, cfg.max_iter_pass1, stats)
@@ -175,7 +228,6 @@ def solve_stage3(
         active = active_collision_pairs(ctx, cfg, problem, ts, np.asarray(xs))
         n_active = sum(len(a) for a in active)
         if n_active:
-            stats = passes.setdefault("pass2", PassStats(collision_constraints=n_active))
             cfg2 = dataclasses.replace(
                 cfg,
                 w_friction_barrier=cfg.w_friction_barrier_pass2,
@@ -190,17 +242,31 @@ def solve_stage3(
                 solver = _solver(shooting, cfg2)
                 _run(solver, xs, us, cfg.collision_penalty_iters, soft)
                 xs, us = [np.array(x) for x in solver.xs], [np.array(u) for u in solver.us]
-            shooting = build_shooting_problem(ctx, cfg2, problem, ts, active)
-            solver = _solver(shooting, cfg2)
-            _run(solver, xs, us, cfg.max_iter_pass2, stats)
             gap1 = passes["pass1"].gap_norm if "pass1" in passes else np.inf
+            xs1, us1 = xs, us
+            # One linearised pull-out first; if CSQP ends far from consistent, again from
+            # pass 1 as a continuation (each solves plans the other loses). The attempt
+            # with the smaller gaps + constraint violation is kept, the other is marked
+            # rejected.
+            tried = []
+            for name, rounds in (("pass2", 1), ("pass2_continuation", cfg.collision_rounds)):
+                if tried and (rounds <= 1 or _consistent(tried[-1][1], cfg.pass2_retry_gap)):
+                    break
+                st = passes.setdefault(name, PassStats(collision_constraints=n_active))
+                xs_a, us_a, shooting_a = _collision_pass(
+                    ctx, cfg, cfg2, problem, ts, xs1, us1, active, rounds, st
+                )
+                tried.append((st.gap_norm + st.constraint_norm, st, xs_a, us_a, shooting_a))
+            best = min(tried, key=lambda a: a[0])
+            _, st, xs, us, shooting = best
+            for other in tried:
+                other[1].rejected = other is not best
             # CSQP can leave pass 2 far from dynamically consistent when the collision
             # constraints fight the guides; then the pass-1 plan (whose verdict the
             # independent check still gives) is the better one to return.
-            if stats.gap_norm > max(100.0 * gap1, 1.0):
-                stats.rejected = True
-            else:
-                xs, us = [np.array(x) for x in solver.xs], [np.array(u) for u in solver.us]
+            if st.gap_norm > max(100.0 * gap1, 1.0):
+                st.rejected = True
+                xs, us = xs1, us1
 
     frames = sorted({c.frame for p in problem.phases for c in p.contacts})
     return Stage3Result(

@@ -130,3 +130,47 @@ def test_collision_aware_ik_keeps_the_arm_out_of_the_torso() -> None:
     pin.framesForwardKinematics(m, data, q_safe)
     for f, p in feet.items():
         assert np.linalg.norm(data.oMf[m.getFrameId(f)].translation - p) < 2e-3
+
+
+def test_collision_bounds_follow_allowances_and_continuation_overrides(hole_ctx) -> None:
+    from cwbp_planner.stage3 import Stage3Config, Stage3Problem
+    from cwbp_planner.stage3.problem import knot_model
+
+    m = hole_ctx.model
+    x0 = np.concatenate([_standing(m), np.zeros(m.nv)])
+    feet = tuple(
+        SurfaceContact(frame=f, position=np.zeros(3), rotation=np.eye(3), mu=0.8)
+        for f in g1.FOOT_FRAMES
+    )
+    palm = SurfaceContact(
+        frame="left_palm",
+        position=np.array([0.35, 0.3825, 0.95]),
+        rotation=np.eye(3),
+        mu=0.8,
+        surface="jamb_left",
+        obstacle="wall_left",
+    )
+    problem = Stage3Problem(
+        phases=(
+            Stage3Phase(duration=1.0, contacts=feet),
+            Stage3Phase(duration=1.0, contacts=(*feet, palm)),
+        ),
+        x0=x0,
+        frame_reference=lambda t: {},
+        state_reference=lambda t: x0,
+        tracked_frames=(),
+    )
+    names = {(prim, obs): pid for pid, prim, obs in hole_ctx.env_pairs}
+    pairs = [names[("left_hand", "wall_left")], names[("left_forearm", "wall_left")]]
+    cfg = Stage3Config()
+
+    def bounds(**kw) -> np.ndarray:
+        model = knot_model(hole_ctx, cfg, problem, 0.8, collision_pairs=pairs, **kw)
+        item = model.differential.constraints.constraints.todict()["collisions"]
+        return np.asarray(item.constraint.lb)
+
+    depth = contact_depth("left_palm", "left_hand")  # 0.2 s before the palm touches
+    np.testing.assert_allclose(bounds(), [cfg.collision_margin - depth, cfg.collision_margin])
+    np.testing.assert_allclose(
+        bounds(collision_lower={pairs[1]: -0.04}), [cfg.collision_margin - depth, -0.04]
+    )
