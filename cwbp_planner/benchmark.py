@@ -103,7 +103,10 @@ def run_trial(config: str, sequence: str, base_xy) -> Trial:
 
 
 def cell(trials: list[Trial]) -> str:
-    """A Table I cell: ``k/n (mean (std))`` over the successful trials' times [s]."""
+    """A Table I cell: ``k/n (mean (std))`` over the successful trials' times [s]; "–"
+    where nothing was run."""
+    if not trials:
+        return "–"  # not run
     ok = [t.solve_time for t in trials if t.feasible]
     head = f"{len(ok)}/{len(trials)}"
     if not ok:

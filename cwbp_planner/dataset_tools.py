@@ -21,6 +21,7 @@ from cwbp_gym.dataset import DatasetMeta, Plan, iter_plans, read_failures, read_
 from cwbp_gym.dataset.checksum import sidecar_path, verify_checksum
 from cwbp_gym.errors import CwbpError, DatasetError
 from cwbp_planner.jobs import load_callable
+from cwbp_planner.tolerances import CONE_TOL
 
 __all__ = ["DEFAULT_DYNAMICS_HOOK", "ValidationReport", "info_table", "recompute", "validate"]
 
@@ -87,8 +88,9 @@ def _physics(plan: Plan, meta: DatasetMeta) -> list[str]:
             if np.abs(f[~knot_act[:, j]]).max(initial=0) > TOL:
                 bad.append(f"{ee} carries force while not in contact")
             n = plan.contact_normals[plan.phase_index[:-1], j]
-            if np.einsum("ij,ij->i", f[:, :3], n).min(initial=0) < -TOL:
-                bad.append(f"{ee} pulls on its surface (negative normal force)")
+            # Feasible means inside the cone up to CONE_TOL (the barrier is soft).
+            if np.einsum("ij,ij->i", f[:, :3], n).min(initial=0) < -CONE_TOL:
+                bad.append(f"{ee} pulls on its surface (normal force < -{CONE_TOL} N)")
     return bad
 
 

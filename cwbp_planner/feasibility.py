@@ -29,11 +29,9 @@ import pinocchio as pin
 from cwbp_gym.robot import g1
 from cwbp_planner.stage3.problem import FOOT_HALF_SIZE, RobotContext, Stage3Problem, pair_allowances
 from cwbp_planner.stage3.solve import pair_distances
+from cwbp_planner.tolerances import CONE_TOL, DEFECT_TOL, LIMIT_TOL, PENETRATION_TOL
 
-DEFECT_TOL = 1e-3
-LIMIT_TOL = 1e-3  # [rad], [rad/s], [N m]
-CONE_TOL = 0.5  # [N] (N m for moments): ~0.15 % of the robot's weight
-PENETRATION_TOL = 0.025  # [m]; the paper accepts 2.4 cm
+__all__ = ["CONE_TOL", "DEFECT_TOL", "LIMIT_TOL", "PENETRATION_TOL", "check_plan"]
 
 
 @dataclass

@@ -21,7 +21,7 @@ class G1ConfinedTrackEnv(G1TrackBase):
     The Unitree G1 (27 DoF) tracks a whole-body reference plan through a confined-space
     testbed (`Hole`, `ObstructedHole`, `TiltedStairs`) with a residual policy on top of the
     plan's joint trajectory: the training environment of Gonzalez & Sentis §IV-E. Plans come
-    from a `cwbp_gym.dataset` file (default: the shipped ``cwbp-g1-v1``); the scene is the
+    from a `cwbp_gym.dataset` file (default: the shipped ``cwbp-g1-v2``); the scene is the
     testbed of `cwbp_gym.registry` built by `cwbp_gym.scenes` around the MuJoCo G1 of
     `cwbp_gym.robot`. Physics runs at 200 Hz, the policy at 50 Hz (`SimConfig`).
 
@@ -72,7 +72,7 @@ class G1ConfinedTrackEnv(G1TrackBase):
     ## Arguments
     ``gymnasium.make(id, dataset=None, sequence=None, config=None, dr=True,
     render_mode=None, width=640, height=480)``: ``dataset`` a path, registry name or
-    `Dataset` (None: ``cwbp-g1-v1``); ``sequence`` restricts the plans to one contact
+    `Dataset` (None: ``cwbp-g1-v2``); ``sequence`` restricts the plans to one contact
     sequence; ``config`` a `TrackConfig` or nested overrides
     (``{"reward": {"ee_weight": 3.0}}``); ``dr=False`` turns off all of Table I
     (observation noise, pseudo-inertia scaling, friction, base and hand pushes, spawn);

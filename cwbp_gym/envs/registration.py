@@ -15,7 +15,7 @@ __all__ = ["DEFAULT_DATASET", "ENTRY_POINT", "ENV_IDS", "env_id", "register_envs
 
 #: The shipped default dataset every id resolves when ``dataset=`` is not given
 #: (an id of ``registry/datasets.toml``).
-DEFAULT_DATASET = "cwbp-g1-v1"
+DEFAULT_DATASET = "cwbp-g1-v2"
 ENTRY_POINT = "cwbp_gym.envs.g1_confined_track:G1ConfinedTrackEnv"
 #: Env id -> testbed (a name of `cwbp_gym.registry.list_testbeds`).
 ENV_IDS: dict[str, str] = {

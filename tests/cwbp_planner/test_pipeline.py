@@ -98,6 +98,7 @@ def test_benchmark_cells_and_table_layout():
     ]
     assert benchmark.cell(trials) == "2/3 (12 (3))"
     assert benchmark.cell(trials[2:]) == "0/1"
+    assert benchmark.cell([]) == "–"
     table = benchmark.markdown_table(trials, ["full"], ["s"])
     assert "| full (here) | 2/3 (12 (3)) |" in table and "| full (paper) |" in table
 

@@ -12,7 +12,7 @@ from cwbp_gym import cli, cli_envs
 def test_list(capsys) -> None:
     assert cli.main(["list"]) == 0
     out = capsys.readouterr().out
-    assert "G1ConfinedTrack-ObstructedHole-v0" in out and "cwbp-g1-v1" in out
+    assert "G1ConfinedTrack-ObstructedHole-v0" in out and "cwbp-g1-v2" in out
 
 
 def test_register_adds_subcommands() -> None:
