@@ -1,9 +1,9 @@
 """The main job (``make run``): the whole story on one confined-space sequence.
 
 1. render the testbed with the sequence's contact targets;
-2. plan ``hole_step_over`` from the nominal start with ``cwbp-planner build-dataset``
+2. plan ``obstructed_left_step`` (seeded spawn) with ``cwbp-planner build-dataset``
    (Stages 1-3) into a one-plan dataset, and draw its kinematic guide;
-3. make ``G1ConfinedTrack-Hole-v0`` on that dataset, replay the plan with zero
+3. make ``G1ConfinedTrack-ObstructedHole-v0`` on that dataset, replay the plan with zero
    residual (video + tracking-error plot) and evaluate the zero-residual policy;
 4. print where everything went.
 
@@ -17,10 +17,13 @@ import json
 import time
 from pathlib import Path
 
-# The Hole's step-over: the sequence whose plan currently passes the feasibility check from
-# the nominal start (the obstructed-hole plans do not yet; see the issue notes), and the
-# env only serves feasible plans.
-TESTBED, SEQUENCE, ENV_ID = "Hole", "hole_step_over", "G1ConfinedTrack-Hole-v0"
+# The paper's Fig. 5 scenario: the obstructed hole, left step (its plan from the sample-seed
+# 0 spawn passes the feasibility check; the env only serves feasible plans).
+TESTBED, SEQUENCE, ENV_ID = (
+    "ObstructedHole",
+    "obstructed_left_step",
+    "G1ConfinedTrack-ObstructedHole-v0",
+)
 
 
 def _step(text: str) -> float:

@@ -36,6 +36,17 @@ def _standing(model) -> np.ndarray:
     return q
 
 
+def _palm_on_left_jamb() -> SurfaceContact:
+    return SurfaceContact(
+        frame="left_palm",
+        position=np.array([0.35, 0.3825, 0.95]),
+        rotation=np.eye(3),
+        mu=0.8,
+        surface="jamb_left",
+        obstacle="wall_left",
+    )
+
+
 def test_contact_depth_is_how_far_the_primitive_reaches_past_its_frame() -> None:
     # Palm sphere (r 0.078) centred 2 mm from the palm frame; sole frame on the foot box.
     assert contact_depth("left_palm", "left_hand") == pytest.approx(0.078 - 0.002, abs=1e-9)
@@ -47,14 +58,7 @@ def test_contact_depth_is_how_far_the_primitive_reaches_past_its_frame() -> None
 
 def test_allowances_exempt_contacts_and_bound_transitions(hole_ctx) -> None:
     floor = SurfaceContact(frame="left_foot", position=np.zeros(3), rotation=np.eye(3), mu=0.8)
-    palm = SurfaceContact(
-        frame="left_palm",
-        position=np.array([0.35, 0.3825, 0.95]),
-        rotation=np.eye(3),
-        mu=0.8,
-        surface="jamb_left",
-        obstacle="wall_left",
-    )
+    palm = _palm_on_left_jamb()
     phases = (
         Stage3Phase(duration=3.0, contacts=(floor,)),
         Stage3Phase(duration=3.0, contacts=(floor, palm)),
@@ -142,14 +146,7 @@ def test_collision_bounds_follow_allowances_and_continuation_overrides(hole_ctx)
         SurfaceContact(frame=f, position=np.zeros(3), rotation=np.eye(3), mu=0.8)
         for f in g1.FOOT_FRAMES
     )
-    palm = SurfaceContact(
-        frame="left_palm",
-        position=np.array([0.35, 0.3825, 0.95]),
-        rotation=np.eye(3),
-        mu=0.8,
-        surface="jamb_left",
-        obstacle="wall_left",
-    )
+    palm = _palm_on_left_jamb()
     problem = Stage3Problem(
         phases=(
             Stage3Phase(duration=1.0, contacts=feet),
