@@ -48,18 +48,16 @@ class IKCollisions:
     screen: float = 0.15  # pairs farther than this [m] when (re)screened are skipped
 
     def objects(self, idx) -> list[tuple]:
-        g = self.geometry
-        out = []
-        for i in idx:
-            pair = g.collisionPairs[self.pair_ids[i]]
-            out.append((g.geometryObjects[pair.first], g.geometryObjects[pair.second]))
-        return out
+        """Geometry-object pairs of the pairs at positions ``idx`` of ``pair_ids``."""
+        from cwbp_planner.stage3.collision_residual import pair_objects
+
+        return pair_objects(self.geometry, [self.pair_ids[i] for i in idx])
 
 
 def _collision_rows(model, data, col: IKCollisions, kept, objects):
     from cwbp_planner.stage3.collision_residual import distances_and_jacobians
 
-    d, jac = distances_and_jacobians(model, data, col.geometry, objects)
+    d, jac = distances_and_jacobians(model, data, objects)
     target = col.lower[kept] + col.buffer
     on = d < target
     w = np.sqrt(col.weight)
@@ -100,7 +98,7 @@ def solve_ik(
 
                 all_idx = np.arange(len(collisions.pair_ids))
                 d, _ = distances_and_jacobians(
-                    model, data, collisions.geometry, collisions.objects(all_idx)
+                    model, data, collisions.objects(all_idx), jacobians=False
                 )
                 kept = np.flatnonzero(d < collisions.lower + collisions.screen)
                 objects = collisions.objects(kept)

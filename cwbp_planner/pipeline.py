@@ -45,6 +45,7 @@ from cwbp_planner.stage3 import (
     solve_stage3,
 )
 from cwbp_planner.stage3.problem import pair_allowances
+from cwbp_planner.stage3.solve import collision_candidates
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -114,11 +115,7 @@ def stage3_phases(
 def ik_collisions(ctx: RobotContext, cfg: Stage3Config, phases) -> Callable[[float], IKCollisions]:
     """The collision pairs of the IK reference at time ``t`` [s]: Stage 3's self and
     environment pairs with their bounds (margin less the contact allowances)."""
-    candidates: list[int] = []
-    if cfg.self_collision:
-        candidates += ctx.self_pairs
-    if cfg.environment_collision:
-        candidates += [pid for pid, _, _ in ctx.env_pairs]
+    candidates = collision_candidates(ctx, cfg)
 
     def at(t: float) -> IKCollisions:
         allow = pair_allowances(ctx, phases, t)

@@ -27,6 +27,35 @@ def _skew(v: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
+def pair_objects(geometry, pair_ids: Sequence[int]) -> list[tuple]:
+    """The (first, second) geometry objects of collision pairs ``pair_ids`` of ``geometry``."""
+    pairs = [geometry.collisionPairs[p] for p in pair_ids]
+    return [(geometry.geometryObjects[p.first], geometry.geometryObjects[p.second]) for p in pairs]
+
+
+def signed_distance_request() -> coal.DistanceRequest:
+    request = coal.DistanceRequest()
+    request.enable_signed_distance = True
+    return request
+
+
+def _distance(data, a, b, request: coal.DistanceRequest) -> coal.DistanceResult:
+    """coal's signed distance of objects ``a``, ``b`` at the joint placements in ``data``."""
+    result = coal.DistanceResult()
+    oa = data.oMi[a.parentJoint] * a.placement
+    ob = data.oMi[b.parentJoint] * b.placement
+    coal.distance(a.geometry, oa, b.geometry, ob, request, result)
+    return result
+
+
+def _point_jacobian(model, data, joint: int, point: np.ndarray) -> np.ndarray:
+    """Jacobian (3, nv) of a world point fixed to ``joint`` (zero for the universe)."""
+    if joint == 0:
+        return np.zeros((3, model.nv))
+    jac = pin.getJointJacobian(model, data, joint, pin.LOCAL_WORLD_ALIGNED)
+    return jac[:3] - _skew(point - data.oMi[joint].translation) @ jac[3:]
+
+
 class ResidualDataCollisionDistances(crocoddyl.ResidualDataAbstract):
     def __init__(self, model: ResidualModelCollisionDistances, collector) -> None:
         super().__init__(model, collector)
@@ -42,64 +71,42 @@ class ResidualModelCollisionDistances(crocoddyl.ResidualModelAbstract):
         super().__init__(state, len(pair_ids), nu, True, False, False)
         self.geometry = geometry
         self.model = state.pinocchio
-        pairs = [geometry.collisionPairs[p] for p in pair_ids]
-        self.objects = [
-            (geometry.geometryObjects[p.first], geometry.geometryObjects[p.second]) for p in pairs
-        ]
-        self.request = coal.DistanceRequest()
-        self.request.enable_signed_distance = True
+        self.objects = pair_objects(geometry, pair_ids)
+        self.request = signed_distance_request()
 
     def createData(self, collector) -> ResidualDataCollisionDistances:
         return ResidualDataCollisionDistances(self, collector)
 
     def calc(self, data, x, u=None) -> None:
-        pdata = data.pinocchio
         for i, (a, b) in enumerate(self.objects):
-            oa = pdata.oMi[a.parentJoint] * a.placement
-            ob = pdata.oMi[b.parentJoint] * b.placement
-            result = coal.DistanceResult()
-            coal.distance(a.geometry, oa, b.geometry, ob, self.request, result)
+            result = _distance(data.pinocchio, a, b, self.request)
             data.r[i] = result.min_distance
             data.witness[i, 0] = result.getNearestPoint1()
             data.witness[i, 1] = result.getNearestPoint2()
             data.normal[i] = result.normal
 
-    def _point_jacobian(self, pdata, joint: int, point: np.ndarray) -> np.ndarray:
-        if joint == 0:
-            return np.zeros((3, self.model.nv))
-        jac = pin.getJointJacobian(self.model, pdata, joint, pin.LOCAL_WORLD_ALIGNED)
-        return jac[:3] - _skew(point - pdata.oMi[joint].translation) @ jac[3:]
-
     def calcDiff(self, data, x, u=None) -> None:
         pdata = data.pinocchio
         for i, (a, b) in enumerate(self.objects):
-            ja = self._point_jacobian(pdata, a.parentJoint, data.witness[i, 0])
-            jb = self._point_jacobian(pdata, b.parentJoint, data.witness[i, 1])
+            ja = _point_jacobian(self.model, pdata, a.parentJoint, data.witness[i, 0])
+            jb = _point_jacobian(self.model, pdata, b.parentJoint, data.witness[i, 1])
             data.Rx[i, : self.model.nv] = data.normal[i] @ (jb - ja)
 
 
 def distances_and_jacobians(
-    model, data, geometry, objects: Sequence[tuple], request: coal.DistanceRequest | None = None
-) -> tuple[np.ndarray, np.ndarray]:
-    """Signed distances ``d`` (n,) [m] and ``∂d/∂q`` (n, nv) of geometry-object pairs
-    ``objects`` at the configuration whose joint placements and Jacobians are in ``data``
-    (``pin.computeJointJacobians`` done)."""
-    if request is None:
-        request = coal.DistanceRequest()
-        request.enable_signed_distance = True
+    model, data, objects: Sequence[tuple], *, jacobians: bool = True
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Signed distances ``d`` (n,) [m] and ``∂d/∂q`` (n, nv) (None without ``jacobians``)
+    of geometry-object pairs ``objects`` (`pair_objects`) at the configuration whose joint
+    placements and Jacobians are in ``data`` (``pin.computeJointJacobians`` done)."""
+    request = signed_distance_request()
     d = np.empty(len(objects))
-    jac = np.zeros((len(objects), model.nv))
+    jac = np.zeros((len(objects), model.nv)) if jacobians else None
     for i, (a, b) in enumerate(objects):
-        oa = data.oMi[a.parentJoint] * a.placement
-        ob = data.oMi[b.parentJoint] * b.placement
-        result = coal.DistanceResult()
-        coal.distance(a.geometry, oa, b.geometry, ob, request, result)
+        result = _distance(data, a, b, request)
         d[i] = result.min_distance
-        wa, wb, n = result.getNearestPoint1(), result.getNearestPoint2(), result.normal
-        for sign, obj, w in ((-1.0, a, wa), (1.0, b, wb)):
-            if obj.parentJoint == 0:
-                continue
-            j = pin.getJointJacobian(model, data, obj.parentJoint, pin.LOCAL_WORLD_ALIGNED)
-            pj = j[:3] - _skew(w - data.oMi[obj.parentJoint].translation) @ j[3:]
-            jac[i] += sign * (n @ pj)
+        if jacobians:
+            ja = _point_jacobian(model, data, a.parentJoint, result.getNearestPoint1())
+            jb = _point_jacobian(model, data, b.parentJoint, result.getNearestPoint2())
+            jac[i] = result.normal @ (jb - ja)
     return d, jac

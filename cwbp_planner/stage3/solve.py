@@ -13,12 +13,12 @@ import logging
 import time
 from dataclasses import dataclass, field
 
-import coal
 import crocoddyl
 import mim_solvers
 import numpy as np
 import pinocchio as pin
 
+from cwbp_planner.stage3.collision_residual import distances_and_jacobians, pair_objects
 from cwbp_planner.stage3.config import Stage3Config
 from cwbp_planner.stage3.problem import RobotContext, Stage3Problem, knot_model, pair_allowances
 
@@ -51,20 +51,20 @@ class Stage3Result:
 
 def pair_distances(ctx: RobotContext, q: np.ndarray, pair_ids: list[int]) -> np.ndarray:
     """Signed distances [m] (len(pair_ids),) of geometry pairs at configuration ``q``."""
-    data, gdata = ctx.model.createData(), ctx.geometry.createData()
-    pin.updateGeometryPlacements(ctx.model, data, ctx.geometry, gdata, q)
-    request = coal.DistanceRequest()
-    request.enable_signed_distance = True
-    out = np.empty(len(pair_ids))
-    for i, pid in enumerate(pair_ids):
-        pair = ctx.geometry.collisionPairs[pid]
-        a, b = ctx.geometry.geometryObjects[pair.first], ctx.geometry.geometryObjects[pair.second]
-        result = coal.DistanceResult()
-        coal.distance(
-            a.geometry, gdata.oMg[pair.first], b.geometry, gdata.oMg[pair.second], request, result
-        )
-        out[i] = result.min_distance
-    return out
+    data = ctx.model.createData()
+    pin.forwardKinematics(ctx.model, data, q)
+    objects = pair_objects(ctx.geometry, pair_ids)
+    return distances_and_jacobians(ctx.model, data, objects, jacobians=False)[0]
+
+
+def collision_candidates(ctx: RobotContext, cfg: Stage3Config) -> list[int]:
+    """Geometry pair ids Stage 3 may constrain: self pairs and/or robot-obstacle pairs."""
+    candidates: list[int] = []
+    if cfg.self_collision:
+        candidates += ctx.self_pairs
+    if cfg.environment_collision:
+        candidates += [pid for pid, _, _ in ctx.env_pairs]
+    return candidates
 
 
 def _solver(problem: crocoddyl.ShootingProblem, cfg: Stage3Config) -> mim_solvers.SolverCSQP:
@@ -98,26 +98,23 @@ def active_collision_pairs(
     ctx: RobotContext, cfg: Stage3Config, problem: Stage3Problem, ts: np.ndarray, xs: np.ndarray
 ) -> list[list[int]]:
     """Per knot, the pair ids whose distance is below ``collision_activation``."""
-    candidates: list[int] = []
-    if cfg.self_collision:
-        candidates += ctx.self_pairs
-    if cfg.environment_collision:
-        candidates += [pid for pid, _, _ in ctx.env_pairs]
+    candidates = collision_candidates(ctx, cfg)
     nq = ctx.model.nq
-    active = []
-    for t, x in zip(ts, xs, strict=True):
-        allow = pair_allowances(ctx, problem.phases, t)
+    active, allows = [], [pair_allowances(ctx, problem.phases, t) for t in ts]
+    for x, allow in zip(xs, allows, strict=True):
         ids = [p for p in candidates if allow.get(p, 0.0) < np.inf]
         d = pair_distances(ctx, x[:nq], ids) + np.array([allow.get(p, 0.0) for p in ids])
         active.append([p for p, di in zip(ids, d, strict=True) if di < cfg.collision_activation])
     w = cfg.collision_window
     if w > 0:  # dilate in time; exempt pairs stay out of contact knots
-        dilated = []
-        for k, t in enumerate(ts):
-            allow = pair_allowances(ctx, problem.phases, t)
-            near = {p for a in active[max(0, k - w) : k + w + 1] for p in a}
-            dilated.append(sorted(p for p in near if allow.get(p, 0.0) < np.inf))
-        active = dilated
+        active = [
+            sorted(
+                p
+                for p in {p for a in active[max(0, k - w) : k + w + 1] for p in a}
+                if allow.get(p, 0.0) < np.inf
+            )
+            for k, allow in enumerate(allows)
+        ]
     return active
 
 

@@ -87,7 +87,7 @@ def test_distance_jacobians_match_finite_differences(hole_ctx) -> None:
     def evaluate(q):
         pin.framesForwardKinematics(m, data, q)
         pin.computeJointJacobians(m, data, q)
-        return distances_and_jacobians(m, data, g, objects)
+        return distances_and_jacobians(m, data, objects)
 
     rng = np.random.default_rng(0)
     q = pin.integrate(m, _standing(m), rng.normal(size=m.nv) * 0.3)
@@ -125,7 +125,7 @@ def test_collision_aware_ik_keeps_the_arm_out_of_the_torso() -> None:
     def worst(q):
         pin.framesForwardKinematics(m, data, q)
         pin.computeJointJacobians(m, data, q)
-        return distances_and_jacobians(m, data, ctx.geometry, objects)[0].min()
+        return distances_and_jacobians(m, data, objects)[0].min()
 
     q_free, _ = solve_ik(m, q0, task)
     q_safe, _ = solve_ik(m, q0, task, collisions=col)
