@@ -5,16 +5,16 @@ Key postures sit at the phase *boundaries*: the posture at boundary i holds the 
 contact in both phase i-1 and phase i on their targets (feet also at their surface
 orientation), places the free frames at their guide positions, and puts the centre of
 mass over the feet that support both phases (quasi-static balance at lift-off). Within
-phase i the reference moves from boundary i to boundary i+1 along the configuration
-manifold (``pinocchio.interpolate``) through key postures at interior times about
-``sample_spacing`` apart (at least the midpoint), each solved from the previous one:
-with only the midpoint of a 3 s phase the interpolation cut the swing foot's corner
-through the sill the guide steps over.
+phase i the reference moves from boundary i to boundary i+1 through key postures at
+interior times about ``sample_spacing`` apart (at least the midpoint), each solved from
+the previous one (with only the midpoint of a 3 s phase the interpolation cut the swing
+foot's corner through the sill the guide steps over), on a C¹ cubic Hermite curve on the
+configuration manifold that comes to rest at every phase boundary.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -209,19 +209,47 @@ def boundary_posture(
 
 
 def interpolated_reference(
-    model, boundary_times: np.ndarray, postures: list[np.ndarray]
+    model,
+    boundary_times: np.ndarray,
+    postures: list[np.ndarray],
+    *,
+    rest: Sequence[bool] | None = None,
+    smooth: bool = True,
 ) -> Callable[[float], np.ndarray]:
-    """State reference x(t) (nq + nv,): postures interpolated geodesically (constant
-    velocity) between consecutive key times, with that interpolation's velocity."""
+    """State reference x(t) (nq + nv,) through the key ``postures`` at ``boundary_times``.
+
+    ``smooth``: a cubic Hermite curve in the tangent space of each segment's first key,
+    with Catmull-Rom key velocities, zero at the ends and at keys flagged in ``rest``
+    (phase boundaries, where contacts switch): velocities are continuous, so the seed's
+    dynamics gaps and accelerations stay bounded (a constant-velocity interpolation jumps
+    by several rad/s at every key). Otherwise geodesic at constant velocity per segment.
+    The velocity is the curve's exact time derivative (``pinocchio.dIntegrate``)."""
     times = np.asarray(boundary_times, dtype=float)
+    n = len(times)
+    rest = [False] * n if rest is None else list(rest)
+    vel = [np.zeros(model.nv) for _ in range(n)]
+    if smooth:
+        for i in range(1, n - 1):
+            if not rest[i]:
+                vel[i] = pin.difference(model, postures[i - 1], postures[i + 1]) / (
+                    times[i + 1] - times[i - 1]
+                )
 
     def reference(t: float) -> np.ndarray:
-        i = int(np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2))
+        i = int(np.clip(np.searchsorted(times, t, side="right") - 1, 0, n - 2))
         span = times[i + 1] - times[i]
         s = float(np.clip((t - times[i]) / span, 0.0, 1.0))
-        q = pin.interpolate(model, postures[i], postures[i + 1], s)
-        v = pin.difference(model, postures[i], postures[i + 1]) / span
-        return np.concatenate([q, v])
+        delta = pin.difference(model, postures[i], postures[i + 1])
+        if not smooth:
+            q = pin.interpolate(model, postures[i], postures[i + 1], s)
+            return np.concatenate([q, delta / span])
+        h10, h01, h11 = s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
+        d10, d01, d11 = 3 * s**2 - 4 * s + 1, -6 * s**2 + 6 * s, 3 * s**2 - 2 * s
+        step = h10 * span * vel[i] + h01 * delta + h11 * span * vel[i + 1]
+        rate = d10 * vel[i] + d01 * delta / span + d11 * vel[i + 1]
+        q = pin.integrate(model, postures[i], step)
+        jac = pin.dIntegrate(model, postures[i], step, pin.ArgumentPosition.ARG1)
+        return np.concatenate([q, jac @ rate])
 
     return reference
 
@@ -234,6 +262,7 @@ def schedule_reference(
     *,
     sample_spacing: float = 0.5,
     collisions: Callable[[float], IKCollisions] | None = None,
+    smooth: bool = True,
 ) -> tuple[Callable[[float], np.ndarray], list[np.ndarray], float]:
     """IK reference of a contact schedule: key postures at every phase boundary (frames in
     contact on both sides held, CoM over the shared feet) and at interior times of each
@@ -244,6 +273,7 @@ def schedule_reference(
     postures, worst IK residual)``; the first posture is ``q0``.
     """
     times, postures, worst = [0.0], [np.asarray(q0, dtype=float)], 0.0
+    rest = [True]
     start = 0.0
     for i, phase in enumerate(phases):
         held_now = {
@@ -259,7 +289,7 @@ def schedule_reference(
                 guide(t),
                 collisions=collisions(t) if collisions else None,
             )
-            times.append(t), postures.append(q)
+            times.append(t), postures.append(q), rest.append(False)
             worst = max(worst, err)
         end = start + phase.duration
         if i + 1 < len(phases):
@@ -277,7 +307,8 @@ def schedule_reference(
             g,
             collisions=collisions(end) if collisions else None,
         )
-        times.append(end), postures.append(q)
+        times.append(end), postures.append(q), rest.append(True)
         worst = max(worst, err)
         start = end
-    return interpolated_reference(model, np.asarray(times), postures), postures, worst
+    reference = interpolated_reference(model, np.asarray(times), postures, rest=rest, smooth=smooth)
+    return reference, postures, worst

@@ -50,8 +50,11 @@ class Stage3Config:
     w_friction_barrier_pass2: float = 10.0
     #: Facets of the linearised palm/knee friction cone (inner approximation).
     friction_facets: int = 4
-    #: Baumgarte gains of the contact models (position, velocity).
-    contact_gains: tuple[float, float] = (0.0, 50.0)
+    #: Baumgarte gains of the contact models (position [1/s²], velocity [1/s]). The
+    #: velocity gain is 1/dt: with explicit Euler a contact's velocity error then dies in
+    #: one knot; at 2/dt (50 at 40 ms, used before) it flips sign every knot without
+    #: decaying, and pass 1 stalled with gaps ~60 at the palms' wrists (hole_step_on).
+    contact_gains: tuple[float, float] = (0.0, 25.0)
 
     # --- collisions (eq. 9) -------------------------------------------------------------
     #: Signed-distance lower bound of every collision pair [m].
@@ -83,6 +86,12 @@ class Stage3Config:
     self_collision: bool = True
     environment_collision: bool = True
 
+    #: Seed torques: "balanced" — per knot, contact forces inside their cones that best
+    #: balance the reference motion and the torques they leave, weighted by the torque
+    #: limits (`seed.balanced_controls`); "quasi-static" — crocoddyl's minimum-norm
+    #: ``quasiStatic`` (no cones, no limits: 2-3.6x the wrists' limits at palm contacts).
+    seed: Literal["balanced", "quasi-static"] = "balanced"
+
     # --- solver (mim_solvers.SolverCSQP) ----------------------------------------------
     #: Pass 1 (dynamics, guides, limits; no collisions). False = the "w/o dyn pass"
     #: ablation: the collision pass starts from the seed.
@@ -92,6 +101,21 @@ class Stage3Config:
     max_iter_pass1: int = 60
     max_iter_pass2: int = 40
     termination_tolerance: float = 1e-3
+    #: CSQP's line search (both passes): "merit" (an l1 merit on cost, gaps and
+    #: constraint violation, weights mu_dynamic / mu_constraint = 10) or "filter"
+    #: (mim-solvers' default: a step passes if it lowers the cost *or* the gaps). With the
+    #: filter, pass 1 stalled with gaps 60-3000 on hole_step_on and the tilted stairs,
+    #: taking full steps that traded one against the other; with the merit both converge
+    #: in ~20 iterations. Pass 2 from the same start ended with gaps 5 (merit) vs 156.
+    line_search: Literal["merit", "filter"] = "merit"
+    #: Early stop (pass 1 and the last pass-2 round): every ``early_stop_every`` SQP
+    #: iterations, stop when gaps and constraint violation (CSQP's norms) are below
+    #: ``early_stop_gap`` and the cost moved by less than ``early_stop_cost_rtol``
+    #: (relative) since the last check. 0 = run the iteration budget (or CSQP's own KKT
+    #: test).
+    early_stop_every: int = 10
+    early_stop_gap: float = 1e-3
+    early_stop_cost_rtol: float = 1e-3
     #: ADMM iterations per QP: the QP dominates an SQP iteration (~10 ms per 100 QP
     #: iterations per 100 knots); 50 with eps_abs 1e-3 keeps the SQP steps useful.
     max_qp_iters: int = 50

@@ -21,6 +21,7 @@ import pinocchio as pin
 from cwbp_planner.stage3.collision_residual import distances_and_jacobians, pair_objects
 from cwbp_planner.stage3.config import Stage3Config
 from cwbp_planner.stage3.problem import RobotContext, Stage3Problem, knot_model, pair_allowances
+from cwbp_planner.stage3.seed import balanced_controls
 
 log = logging.getLogger(__name__)
 
@@ -72,15 +73,36 @@ def _solver(problem: crocoddyl.ShootingProblem, cfg: Stage3Config) -> mim_solver
     solver.termination_tolerance = cfg.termination_tolerance
     solver.max_qp_iters = cfg.max_qp_iters
     solver.eps_abs, solver.eps_rel = cfg.eps_abs, cfg.eps_rel
+    solver.use_filter_line_search = cfg.line_search == "filter"
     solver.with_callbacks = False
     return solver
 
 
-def _run(solver, xs, us, max_iter: int, stats: PassStats) -> None:
+def _run(solver, xs, us, max_iter: int, stats: PassStats, cfg: Stage3Config | None = None):
+    """``max_iter`` CSQP iterations from ``(xs, us)``; with ``cfg.early_stop_every`` > 0,
+    in chunks of that many, stopping once the gaps and constraint violation are below
+    ``cfg.early_stop_gap`` and the cost changed by less than ``cfg.early_stop_cost_rtol``
+    over the last chunk (CSQP's KKT test rarely fires on these problems: converged plans
+    spent 30 of their 60 iterations on 1e-5 cost changes)."""
+    chunk = cfg.early_stop_every if cfg is not None else 0
     t0 = time.perf_counter()
-    stats.converged = bool(solver.solve(list(xs), list(us), max_iter, False))
+    done, previous, converged = 0, None, False
+    while done < max_iter:
+        n = max_iter - done if chunk <= 0 else min(chunk, max_iter - done)
+        converged = bool(solver.solve(list(xs), list(us), n, False))
+        done += int(solver.iter)
+        if converged or chunk <= 0:
+            break
+        xs, us = solver.xs, solver.us
+        cost = float(solver.cost)
+        consistent = max(solver.gap_norm, solver.constraint_norm) <= cfg.early_stop_gap
+        if consistent and previous is not None:
+            if abs(previous - cost) <= cfg.early_stop_cost_rtol * max(abs(cost), 1e-12):
+                break
+        previous = cost
+    stats.converged = converged
     stats.solve_time = time.perf_counter() - t0
-    stats.iterations = int(solver.iter)
+    stats.iterations = done
     stats.kkt, stats.constraint_norm = float(solver.KKT), float(solver.constraint_norm)
     stats.gap_norm = float(solver.gap_norm)
     log.info(
@@ -138,7 +160,7 @@ def _collision_pass(ctx, cfg, cfg2, problem, ts, xs, us, active, rounds: int, st
         solver = _solver(shooting, cfg2)
         iters = cfg.max_iter_pass2 if r == rounds else cfg.collision_round_iters
         done, spent = stats.iterations, stats.solve_time
-        _run(solver, xs, us, iters, stats)
+        _run(solver, xs, us, iters, stats, cfg if r == rounds else None)
         stats.iterations += done
         stats.solve_time += spent
         xs, us = [np.array(x) for x in solver.xs], [np.array(u) for u in solver.us]
@@ -201,7 +223,7 @@ def solve_stage3(
     *,
     pass1: tuple[list[np.ndarray], list[np.ndarray]] | None = None,
 ) -> Stage3Result:
-    """Solve Stage 3 for ``problem`` (the seed: IK reference states and quasi-static
+    """Solve Stage 3 for ``problem`` (the seed: IK reference states and the balanced
     torques). ``pass1``: a pass-1 solution ``(xs, us)`` to start pass 2 from instead of
     solving pass 1 again."""
     ctx = ctx or RobotContext.build(problem.obstacles)
@@ -209,7 +231,12 @@ def solve_stage3(
     xs0 = [np.asarray(problem.state_reference(t), dtype=float) for t in ts]
     xs0[0] = np.asarray(problem.x0, dtype=float)
     shooting = build_shooting_problem(ctx, cfg, problem, ts)
-    us0 = shooting.quasiStatic(xs0[:-1])
+    if cfg.seed == "balanced":
+        us0, _ = balanced_controls(
+            ctx, problem, ts, xs0, cfg.dt, friction_facets=cfg.friction_facets
+        )
+    else:
+        us0 = shooting.quasiStatic(xs0[:-1])
     passes: dict[str, PassStats] = {}
 
     xs, us = xs0, us0
@@ -218,7 +245,7 @@ def solve_stage3(
     elif cfg.dynamic_pass:
         stats = passes.setdefault("pass1", PassStats())
         solver = _solver(shooting, cfg)
-        _run(solver, xs, us, cfg.max_iter_pass1, stats)
+        _run(solver, xs, us, cfg.max_iter_pass1, stats, cfg)
         xs, us = [np.array(x) for x in solver.xs], [np.array(u) for u in solver.us]
 
     if cfg.self_collision or cfg.environment_collision:
