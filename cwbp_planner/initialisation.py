@@ -14,6 +14,7 @@ configuration manifold that comes to rest at every phase boundary.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
@@ -185,11 +186,16 @@ def boundary_posture(
     free_weight: float = 1.0,
     torso_weight: float = 0.05,
     held_weight: float = 1e4,
+    com_weight: float = 10.0,
+    com_weight_braced: float = 1.0,
     collisions: IKCollisions | None = None,
 ) -> tuple[np.ndarray, float]:
     """IK posture at a phase boundary: held frames on target, free frames at the guide,
     CoM over the held feet. Weights order the terms: held contacts (``held_weight``) over
-    collision bounds (``IKCollisions.weight``) over CoM (10) over the guides."""
+    collision bounds (``IKCollisions.weight``) over CoM (``com_weight``;
+    ``com_weight_braced`` while a palm or knee is held too: over a single foot the CoM
+    term pulled the held contacts of the tilted stairs 10-12 cm off target, IK residual
+    9.8 vs 0.2) over the guides."""
     positions, weights, rotations = {}, {}, {}
     for f, p in guide.items():
         positions[f] = np.asarray(p)
@@ -203,6 +209,9 @@ def boundary_posture(
         position_weights=weights,
         rotations=rotations,
         com_xy=contacts.support_xy(),
+        com_weight=(
+            com_weight if all(f in g1.FOOT_FRAMES for f in contacts.held) else com_weight_braced
+        ),
         rotation_weight=held_weight,
     )
     return solve_ik(model, q_init, task, collisions=collisions)
@@ -263,13 +272,20 @@ def schedule_reference(
     sample_spacing: float = 0.5,
     collisions: Callable[[float], IKCollisions] | None = None,
     smooth: bool = True,
+    refine_rounds: int = 3,
+    refine_tolerance: float = 0.01,
+    com_weight_braced: float = 1.0,
 ) -> tuple[Callable[[float], np.ndarray], list[np.ndarray], float]:
     """IK reference of a contact schedule: key postures at every phase boundary (frames in
     contact on both sides held, CoM over the shared feet) and at interior times of each
     phase about ``sample_spacing`` [s] apart (the phase's contacts held, CoM over its feet).
 
     ``phases``: sequence of `Stage3Phase`; ``collisions(t)``: the pairs to keep apart in
-    the posture at time ``t`` [s] (None: collisions ignored). Returns ``(x_ref(t),
+    the posture at time ``t`` [s] (None: collisions ignored). With collisions, up to
+    ``refine_rounds`` rounds then check each segment between keys at 4 interior times and,
+    where the curve comes more than ``refine_tolerance`` [m] inside a bound, add a key
+    posture (collision-aware IK) at its worst time: two collision-free keys 0.5 s apart
+    were joined through the other leg's shin by 9 cm (hole_step_on). Returns ``(x_ref(t),
     postures, worst IK residual)``; the first posture is ``q0``.
     """
     times, postures, worst = [0.0], [np.asarray(q0, dtype=float)], 0.0
@@ -288,6 +304,7 @@ def schedule_reference(
                 BoundaryContacts(held=held_now),
                 guide(t),
                 collisions=collisions(t) if collisions else None,
+                com_weight_braced=com_weight_braced,
             )
             times.append(t), postures.append(q), rest.append(False)
             worst = max(worst, err)
@@ -306,9 +323,62 @@ def schedule_reference(
             BoundaryContacts(held=held),
             g,
             collisions=collisions(end) if collisions else None,
+            com_weight_braced=com_weight_braced,
         )
         times.append(end), postures.append(q), rest.append(True)
         worst = max(worst, err)
         start = end
+    for _ in range(refine_rounds if collisions else 0):
+        reference = interpolated_reference(
+            model, np.asarray(times), postures, rest=rest, smooth=smooth
+        )
+        added = _refine_keys(
+            model, phases, guide, collisions, reference, times, refine_tolerance, com_weight_braced
+        )
+        if not added:
+            break
+        for t, q, err in added:
+            i = int(np.searchsorted(times, t))
+            times.insert(i, t), postures.insert(i, q), rest.insert(i, False)
+            worst = max(worst, err)
     reference = interpolated_reference(model, np.asarray(times), postures, rest=rest, smooth=smooth)
     return reference, postures, worst
+
+
+def _clearance(model, data, col: IKCollisions, q: np.ndarray) -> float:
+    """Smallest ``d - lower`` [m] over the pairs of ``col`` at configuration ``q``."""
+    from cwbp_planner.stage3.collision_residual import distances_and_jacobians
+
+    if not col.pair_ids:
+        return np.inf
+    pin.forwardKinematics(model, data, q)
+    objects = col.objects(range(len(col.pair_ids)))
+    d = distances_and_jacobians(model, data, objects, jacobians=False)[0]
+    return float(np.min(d - col.lower))
+
+
+def _refine_keys(model, phases, guide, collisions, reference, times, tolerance, com_braced):
+    """New key postures ``[(t, q, IK residual)]`` at the worst interior time of each
+    segment whose interpolation violates a collision bound by more than ``tolerance``."""
+    from cwbp_planner.stage3.problem import phase_index
+
+    data, nq, added = model.createData(), model.nq, []
+    for a, b in itertools.pairwise(times):
+        samples = [a + (b - a) * j / 5 for j in range(1, 5)]
+        clear = [_clearance(model, data, collisions(t), reference(t)[:nq]) for t in samples]
+        j = int(np.argmin(clear))
+        if clear[j] >= -tolerance:
+            continue
+        t = samples[j]
+        phase = phases[phase_index(phases, t)]
+        held = {c.frame: (np.asarray(c.position), np.asarray(c.rotation)) for c in phase.contacts}
+        q, err = boundary_posture(
+            model,
+            reference(t)[:nq],
+            BoundaryContacts(held=held),
+            guide(t),
+            collisions=collisions(t),
+            com_weight_braced=com_braced,
+        )
+        added.append((t, q, err))
+    return added

@@ -44,8 +44,10 @@ from cwbp_planner.stage3 import (
     SurfaceContact,
     solve_stage3,
 )
+from cwbp_planner.stage3.config import RETRY
 from cwbp_planner.stage3.problem import pair_allowances
 from cwbp_planner.stage3.solve import collision_candidates
+from cwbp_planner.tolerances import CONE_TOL, DEFECT_TOL, LIMIT_TOL, PENETRATION_TOL
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -53,18 +55,43 @@ class PipelineConfig:
     name: str = "full"
     guide: GuideConfig = field(default_factory=GuideConfig)
     stage3: Stage3Config = field(default_factory=Stage3Config)
+    #: Stage-3 settings of a second attempt when the first plan fails the independent
+    #: check (None: no retry); the more nearly feasible of the two is kept. The contact
+    #: gains must match ``stage3``'s (``cwbp-planner validate`` recomputes the defects
+    #: with the recorded ones).
+    stage3_retry: Stage3Config | None = None
     linear_interpolation: bool = False
+
+    def __post_init__(self) -> None:
+        retry = self.stage3_retry
+        if retry is not None and (
+            tuple(retry.contact_gains) != tuple(self.stage3.contact_gains)
+            or retry.dt != self.stage3.dt
+        ):
+            raise CwbpError(
+                f"pipeline config {self.name!r}: stage3_retry must use stage3's contact gains "
+                f"and dt ({self.stage3.contact_gains}, {self.stage3.dt} s), got "
+                f"{retry.contact_gains}, {retry.dt} s"
+            )
 
     def to_dict(self) -> dict:
         return json.loads(json.dumps(dataclasses.asdict(self), default=str))
 
 
 PIPELINE_CONFIGS: dict[str, PipelineConfig] = {
-    "full": PipelineConfig(),
-    "no-knee": PipelineConfig(name="no-knee", guide=GuideConfig(use_knees=False)),
-    "lin-interp": PipelineConfig(name="lin-interp", linear_interpolation=True),
-    "no-stage2": PipelineConfig(name="no-stage2", guide=GuideConfig(stage2=False)),
-    "no-dyn-pass": PipelineConfig(name="no-dyn-pass", stage3=Stage3Config(dynamic_pass=False)),
+    "full": PipelineConfig(stage3_retry=RETRY),
+    "no-knee": PipelineConfig(
+        name="no-knee", guide=GuideConfig(use_knees=False), stage3_retry=RETRY
+    ),
+    "lin-interp": PipelineConfig(name="lin-interp", linear_interpolation=True, stage3_retry=RETRY),
+    "no-stage2": PipelineConfig(
+        name="no-stage2", guide=GuideConfig(stage2=False), stage3_retry=RETRY
+    ),
+    "no-dyn-pass": PipelineConfig(
+        name="no-dyn-pass",
+        stage3=Stage3Config(dynamic_pass=False),
+        stage3_retry=dataclasses.replace(RETRY, dynamic_pass=False),
+    ),
 }
 
 
@@ -195,15 +222,46 @@ def plan(
     phases = stage3_phases(tb, seq, shift)
     obstacles = environment_obstacles(tb)
     ctx = RobotContext.build(obstacles)
-    t1 = time.perf_counter()
+    attempts = [cfg.stage3] + ([cfg.stage3_retry] if cfg.stage3_retry is not None else [])
+    best = None
+    for n, s3 in enumerate(attempts, start=1):
+        t1 = time.perf_counter()
+        problem = _stage3_problem(ctx, s3, q0, phases, guide, obstacles)
+        result = solve_stage3(problem, s3, ctx)
+        report = check_plan(
+            ctx, problem, result.t, result.xs, result.us, kd=s3.contact_gains[1], dt=s3.dt
+        )
+        times["stage3" if n == 1 else f"stage3_attempt{n}"] = time.perf_counter() - t1
+        prefix = "stage3" if n == 1 else f"stage3_attempt{n}"
+        for name, st in result.passes.items():  # pass times are inside "stage3"
+            iters[f"{prefix}_{name}"] = st.iterations
+        if best is None or _violation(report) < _violation(best[1]):
+            best = (result, report, n)
+        if report.feasible:
+            break
+    result, report, kept = best
+    if len(attempts) > 1:
+        iters["stage3_kept_attempt"] = kept
+    return PipelineResult(
+        _plan_from(tb, seq, base_xy, guide, phases, result, report, ctx, times, iters),
+        report,
+        guide,
+    )
+
+
+def _stage3_problem(ctx, s3: Stage3Config, q0, phases, guide, obstacles) -> Stage3Problem:
+    """The Stage-3 problem: the IK reference (shaped by ``s3``) and the guides."""
     reference, _, _ = schedule_reference(
         ctx.model,
         q0,
         phases,
         guide.positions,
-        collisions=ik_collisions(ctx, cfg.stage3, phases) if cfg.stage3.ik_collisions else None,
+        collisions=ik_collisions(ctx, s3, phases) if s3.ik_collisions else None,
+        smooth=s3.reference_smooth,
+        refine_rounds=s3.reference_refine_rounds,
+        com_weight_braced=s3.ik_com_weight_braced,
     )
-    problem = Stage3Problem(
+    return Stage3Problem(
         phases=phases,
         x0=np.concatenate([q0, np.zeros(ctx.model.nv)]),
         frame_reference=guide.positions,
@@ -211,23 +269,20 @@ def plan(
         obstacles=obstacles,
         tracked_frames=tuple(guide.control_points),
     )
-    result = solve_stage3(problem, cfg.stage3, ctx)
-    times["stage3"] = time.perf_counter() - t1
-    for name, st in result.passes.items():  # pass times are inside "stage3"
-        iters[f"stage3_{name}"] = st.iterations
-    report = check_plan(
-        ctx,
-        problem,
-        result.t,
-        result.xs,
-        result.us,
-        kd=cfg.stage3.contact_gains[1],
-        dt=cfg.stage3.dt,
-    )
-    return PipelineResult(
-        _plan_from(tb, seq, base_xy, guide, phases, result, report, ctx, times, iters),
-        report,
-        guide,
+
+
+def _violation(report: FeasibilityReport) -> float:
+    """How far a plan is from feasible: its worst violation over its tolerance (0 when
+    feasible)."""
+    if report.feasible:
+        return 0.0
+    return max(
+        report.dynamics_defect / DEFECT_TOL,
+        max(report.joint_position_violation, report.joint_velocity_violation) / LIMIT_TOL,
+        report.torque_violation / LIMIT_TOL,
+        report.cone_violation / CONE_TOL,
+        report.max_penetration / PENETRATION_TOL,
+        1.0 + 1e-9,
     )
 
 

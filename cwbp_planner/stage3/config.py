@@ -83,6 +83,12 @@ class Stage3Config:
     #: Keep the IK reference postures (the seed and x_reg target) collision-free too:
     #: reference postures from the guides alone crossed the legs by 14 cm (hole_step_on).
     ik_collisions: bool = True
+    #: IK reference shape (`initialisation.schedule_reference`): C¹ through the keys
+    #: (else constant velocity per segment), rounds of extra keys where the curve between
+    #: keys cuts a collision bound, and the CoM weight while a palm or knee is held.
+    reference_smooth: bool = True
+    reference_refine_rounds: int = 3
+    ik_com_weight_braced: float = 1.0
     self_collision: bool = True
     environment_collision: bool = True
 
@@ -106,8 +112,12 @@ class Stage3Config:
     #: (mim-solvers' default: a step passes if it lowers the cost *or* the gaps). With the
     #: filter, pass 1 stalled with gaps 60-3000 on hole_step_on and the tilted stairs,
     #: taking full steps that traded one against the other; with the merit both converge
-    #: in ~20 iterations. Pass 2 from the same start ended with gaps 5 (merit) vs 156.
+    #: in ~20 iterations (and the flat-ground test's stalls at KKT 0.1 under the filter).
+    #: Yet pass 2 solved hole_step_over from the filter's pass 1 and not from the
+    #: merit's: `RETRY` keeps the filter.
     line_search: Literal["merit", "filter"] = "merit"
+    #: Pass 2's line search (None: as pass 1).
+    line_search_pass2: Literal["merit", "filter"] | None = None
     #: Early stop (pass 1 and the last pass-2 round): every ``early_stop_every`` SQP
     #: iterations, stop when gaps and constraint violation (CSQP's norms) are below
     #: ``early_stop_gap`` and the cost moved by less than ``early_stop_cost_rtol``
@@ -121,3 +131,22 @@ class Stage3Config:
     max_qp_iters: int = 50
     eps_abs: float = 1e-3
     eps_rel: float = 0.0
+
+
+#: The pipeline's second Stage-3 attempt (`PipelineConfig.stage3_retry`) for a plan whose
+#: first attempt fails the independent check: the settings before the defaults' changes
+#: (filter line search, crocoddyl's quasi-static seed, piecewise-geodesic IK reference
+#: without refinement, CoM weight 10 throughout, full iteration budgets), same contact
+#: model. The defaults' pass 1 converges where this one stalls (hole_step_on from
+#: (-0.046, -0.048): gaps 3e-5 in 30 iterations vs 850 after 60; tilted stairs: 2.5e-7
+#: vs 80), but from this one's pass 1 pass 2 planned hole_step_over feasibly and from
+#: the defaults' it did not: one setting does not win everywhere, so the pipeline
+#: tries both.
+RETRY = Stage3Config(
+    line_search="filter",
+    seed="quasi-static",
+    reference_smooth=False,
+    reference_refine_rounds=0,
+    ik_com_weight_braced=10.0,
+    early_stop_every=0,
+)

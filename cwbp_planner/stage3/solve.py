@@ -257,6 +257,7 @@ def solve_stage3(
                 w_friction_barrier=cfg.w_friction_barrier_pass2,
                 max_qp_iters=cfg.max_qp_iters_pass2,
                 w_goal=cfg.w_goal_pass2,
+                line_search=cfg.line_search_pass2 or cfg.line_search,
             )
             if cfg.collision_penalty_iters > 0:
                 soft = passes.setdefault("pass2_soft", PassStats(collision_constraints=n_active))

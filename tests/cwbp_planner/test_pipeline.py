@@ -30,6 +30,39 @@ def test_configs_cover_table1_and_unknown_names_are_refused():
     assert not pipeline.pipeline_config("no-dyn-pass").stage3.dynamic_pass
     with pytest.raises(CwbpError, match="valid"):
         pipeline.pipeline_config("fastest")
+    # Every configuration retries Stage 3 with the alternative settings, keeping its ablation.
+    for cfg in pipeline.PIPELINE_CONFIGS.values():
+        assert cfg.stage3_retry is not None and cfg.stage3_retry.line_search == "filter"
+        assert cfg.stage3_retry.dynamic_pass == cfg.stage3.dynamic_pass
+
+
+def test_retry_must_share_the_contact_model_and_the_better_attempt_is_kept():
+    import dataclasses
+
+    from cwbp_planner.feasibility import FeasibilityReport
+    from cwbp_planner.stage3 import Stage3Config
+
+    with pytest.raises(CwbpError, match="contact gains"):
+        pipeline.PipelineConfig(stage3_retry=Stage3Config(contact_gains=(0.0, 50.0)))
+
+    def report(**kw) -> FeasibilityReport:
+        base = dict(
+            feasible=False,
+            reason="x",
+            dynamics_defect=0.0,
+            max_penetration=0.0,
+            joint_position_violation=0.0,
+            joint_velocity_violation=0.0,
+            torque_violation=0.0,
+            cone_violation=0.0,
+        )
+        return FeasibilityReport(**{**base, **kw})
+
+    ok = dataclasses.replace(report(), feasible=True)
+    deep, shallow = report(max_penetration=0.08), report(max_penetration=0.03)
+    gappy = report(dynamics_defect=0.5)  # 500x its tolerance: worse than 8 cm deep
+    order = sorted([gappy, deep, ok, shallow], key=pipeline._violation)
+    assert [id(r) for r in order] == [id(r) for r in (ok, shallow, deep, gappy)]
 
 
 def test_stage3_phases_follow_the_sequence_and_move_start_contacts_with_the_spawn():
