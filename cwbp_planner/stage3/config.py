@@ -124,6 +124,11 @@ class Stage3Config:
     #: (relative) since the last check. 0 = run the iteration budget (or CSQP's own KKT
     #: test).
     early_stop_every: int = 10
+    #: Wall-clock cap [s] of one CSQP solve call (a pass, or one pass-2 round): a safety
+    #: net for runaway passes (a pass 2 of hole_step_on took 10 min with the merit line
+    #: search); normal passes take 20-130 s here. It makes a capped plan depend on the
+    #: machine's speed; plans that finish under it do not.
+    max_solve_time: float = 240.0
     early_stop_gap: float = 1e-3
     early_stop_cost_rtol: float = 1e-3
     #: ADMM iterations per QP: the QP dominates an SQP iteration (~10 ms per 100 QP

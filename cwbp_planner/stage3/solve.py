@@ -78,17 +78,25 @@ def _solver(problem: crocoddyl.ShootingProblem, cfg: Stage3Config) -> mim_solver
     return solver
 
 
-def _run(solver, xs, us, max_iter: int, stats: PassStats, cfg: Stage3Config | None = None):
-    """``max_iter`` CSQP iterations from ``(xs, us)``; with ``cfg.early_stop_every`` > 0,
-    in chunks of that many, stopping once the gaps and constraint violation are below
-    ``cfg.early_stop_gap`` and the cost changed by less than ``cfg.early_stop_cost_rtol``
-    over the last chunk (CSQP's KKT test rarely fires on these problems: converged plans
-    spent 30 of their 60 iterations on 1e-5 cost changes)."""
-    chunk = cfg.early_stop_every if cfg is not None else 0
+def _run(
+    solver, xs, us, max_iter: int, stats: PassStats, cfg: Stage3Config, early_stop: bool = True
+):
+    """``max_iter`` CSQP iterations from ``(xs, us)`` within ``cfg.max_solve_time``; with
+    ``early_stop`` and ``cfg.early_stop_every`` > 0, in chunks of that many, stopping once
+    the gaps and constraint violation are below ``cfg.early_stop_gap`` and the cost
+    changed by less than ``cfg.early_stop_cost_rtol`` over the last chunk (CSQP's KKT test
+    rarely fires on these problems: converged plans spent 30 of their 60 iterations on
+    1e-5 cost changes)."""
+    chunk = cfg.early_stop_every if early_stop else 0
     t0 = time.perf_counter()
     done, previous, converged = 0, None, False
     while done < max_iter:
         n = max_iter - done if chunk <= 0 else min(chunk, max_iter - done)
+        left = cfg.max_solve_time - (time.perf_counter() - t0)
+        if left <= 0.0:
+            log.warning("CSQP: stopped at the %.0f s cap", cfg.max_solve_time)
+            break
+        solver.max_solve_time = left
         converged = bool(solver.solve(list(xs), list(us), n, False))
         done += int(solver.iter)
         if converged or chunk <= 0:
@@ -160,7 +168,7 @@ def _collision_pass(ctx, cfg, cfg2, problem, ts, xs, us, active, rounds: int, st
         solver = _solver(shooting, cfg2)
         iters = cfg.max_iter_pass2 if r == rounds else cfg.collision_round_iters
         done, spent = stats.iterations, stats.solve_time
-        _run(solver, xs, us, iters, stats, cfg if r == rounds else None)
+        _run(solver, xs, us, iters, stats, cfg, early_stop=r == rounds)
         stats.iterations += done
         stats.solve_time += spent
         xs, us = [np.array(x) for x in solver.xs], [np.array(u) for u in solver.us]
@@ -265,7 +273,7 @@ def solve_stage3(
                     ctx, cfg2, problem, ts, active, penalty=cfg.w_collision_penalty
                 )
                 solver = _solver(shooting, cfg2)
-                _run(solver, xs, us, cfg.collision_penalty_iters, soft)
+                _run(solver, xs, us, cfg.collision_penalty_iters, soft, cfg2, early_stop=False)
                 xs, us = [np.array(x) for x in solver.xs], [np.array(u) for u in solver.us]
             gap1 = passes["pass1"].gap_norm if "pass1" in passes else np.inf
             xs1, us1 = xs, us
