@@ -44,7 +44,7 @@ from cwbp_planner.stage3 import (
     SurfaceContact,
     solve_stage3,
 )
-from cwbp_planner.stage3.config import RETRY
+from cwbp_planner.stage3.config import FILTER_SETTINGS
 from cwbp_planner.stage3.problem import pair_allowances
 from cwbp_planner.stage3.solve import collision_candidates
 from cwbp_planner.tolerances import CONE_TOL, DEFECT_TOL, LIMIT_TOL, PENETRATION_TOL
@@ -78,19 +78,24 @@ class PipelineConfig:
         return json.loads(json.dumps(dataclasses.asdict(self), default=str))
 
 
+#: Every configuration plans Stage 3 with `FILTER_SETTINGS` first and retries with the
+#: `Stage3Config` defaults (the ablation applied to both).
+_FIRST, _RETRY = FILTER_SETTINGS, Stage3Config()
 PIPELINE_CONFIGS: dict[str, PipelineConfig] = {
-    "full": PipelineConfig(stage3_retry=RETRY),
+    "full": PipelineConfig(stage3=_FIRST, stage3_retry=_RETRY),
     "no-knee": PipelineConfig(
-        name="no-knee", guide=GuideConfig(use_knees=False), stage3_retry=RETRY
+        name="no-knee", guide=GuideConfig(use_knees=False), stage3=_FIRST, stage3_retry=_RETRY
     ),
-    "lin-interp": PipelineConfig(name="lin-interp", linear_interpolation=True, stage3_retry=RETRY),
+    "lin-interp": PipelineConfig(
+        name="lin-interp", linear_interpolation=True, stage3=_FIRST, stage3_retry=_RETRY
+    ),
     "no-stage2": PipelineConfig(
-        name="no-stage2", guide=GuideConfig(stage2=False), stage3_retry=RETRY
+        name="no-stage2", guide=GuideConfig(stage2=False), stage3=_FIRST, stage3_retry=_RETRY
     ),
     "no-dyn-pass": PipelineConfig(
         name="no-dyn-pass",
-        stage3=Stage3Config(dynamic_pass=False),
-        stage3_retry=dataclasses.replace(RETRY, dynamic_pass=False),
+        stage3=dataclasses.replace(_FIRST, dynamic_pass=False),
+        stage3_retry=dataclasses.replace(_RETRY, dynamic_pass=False),
     ),
 }
 

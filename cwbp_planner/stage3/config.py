@@ -114,7 +114,7 @@ class Stage3Config:
     #: taking full steps that traded one against the other; with the merit both converge
     #: in ~20 iterations (and the flat-ground test's stalls at KKT 0.1 under the filter).
     #: Yet pass 2 solved hole_step_over from the filter's pass 1 and not from the
-    #: merit's: `RETRY` keeps the filter.
+    #: merit's: `FILTER_SETTINGS` keeps the filter.
     line_search: Literal["merit", "filter"] = "merit"
     #: Pass 2's line search (None: as pass 1).
     line_search_pass2: Literal["merit", "filter"] | None = None
@@ -138,16 +138,15 @@ class Stage3Config:
     eps_rel: float = 0.0
 
 
-#: The pipeline's second Stage-3 attempt (`PipelineConfig.stage3_retry`) for a plan whose
-#: first attempt fails the independent check: the settings before the defaults' changes
-#: (filter line search, crocoddyl's quasi-static seed, piecewise-geodesic IK reference
-#: without refinement, CoM weight 10 throughout, full iteration budgets), same contact
-#: model. The defaults' pass 1 converges where this one stalls (hole_step_on from
-#: (-0.046, -0.048): gaps 3e-5 in 30 iterations vs 850 after 60; tilted stairs: 2.5e-7
-#: vs 80), but from this one's pass 1 pass 2 planned hole_step_over feasibly and from
-#: the defaults' it did not: one setting does not win everywhere, so the pipeline
-#: tries both.
-RETRY = Stage3Config(
+#: The earlier Stage-3 settings, before this config's defaults changed: filter line
+#: search, crocoddyl's quasi-static seed, piecewise-geodesic IK reference without
+#: refinement, CoM weight 10 throughout, full iteration budgets; same contact model. The
+#: pipeline's first Stage-3 attempt, the defaults its retry (`PipelineConfig.stage3_retry`):
+#: the defaults' pass 1 converges where this one stalls (hole_step_on from (-0.046,
+#: -0.048): gaps 3e-5 in 30 iterations vs 850 after 60; tilted stairs: 2.5e-7 vs 80), but
+#: from this one's pass 1 pass 2 planned hole_step_over feasibly and from the defaults'
+#: it did not, and this one's first attempts are the faster ones where they succeed.
+FILTER_SETTINGS = Stage3Config(
     line_search="filter",
     seed="quasi-static",
     reference_smooth=False,

@@ -32,7 +32,8 @@ def test_configs_cover_table1_and_unknown_names_are_refused():
         pipeline.pipeline_config("fastest")
     # Every configuration retries Stage 3 with the alternative settings, keeping its ablation.
     for cfg in pipeline.PIPELINE_CONFIGS.values():
-        assert cfg.stage3_retry is not None and cfg.stage3_retry.line_search == "filter"
+        assert cfg.stage3.line_search == "filter"
+        assert cfg.stage3_retry is not None and cfg.stage3_retry.line_search == "merit"
         assert cfg.stage3_retry.dynamic_pass == cfg.stage3.dynamic_pass
 
 
