@@ -63,13 +63,16 @@ def _start_and_wait(tmp_path: Path, n_parts: int) -> tuple[subprocess.Popen, Pat
     targets = tmp_path / "targets.json"
     targets.write_text(json.dumps(fake.TARGETS))
     out = tmp_path / "kill-test-v1.h5"
-    env = {**os.environ, "CWBP_FAKE_SLEEP": "0.3"}
+    env = {**os.environ, "CWBP_FAKE_SLEEP": "0.6"}
     proc = subprocess.Popen(
         _cmd(targets, out),
         env=env,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         start_new_session=True,
+        # Ctrl-C as in a terminal, whatever SIGINT disposition the test runner has: an
+        # ignored SIGINT is inherited across exec (the build then ran to the end, rc 0).
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     parts = out.with_name(out.name + ".parts")
     deadline = time.monotonic() + 60
