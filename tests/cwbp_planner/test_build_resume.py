@@ -70,8 +70,8 @@ def _start_and_wait(tmp_path: Path, n_parts: int) -> tuple[subprocess.Popen, Pat
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         start_new_session=True,
-        # Ctrl-C as in a terminal, whatever SIGINT disposition the test runner has: an
-        # ignored SIGINT is inherited across exec (the build then ran to the end, rc 0).
+        # Ctrl-C as in a terminal whatever the runner's SIGINT disposition (an ignored
+        # SIGINT survives exec); the cause of the rc-0 runs was not pinned down.
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     parts = out.with_name(out.name + ".parts")
