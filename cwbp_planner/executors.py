@@ -42,6 +42,20 @@ class Outcome:
     message: str = ""
     final: bool = True
 
+    @classmethod
+    def of(cls, spec: JobSpec, kind: str, attempts: int, payload: Any, final: bool = True):
+        """The outcome of a ``(kind, payload)`` job result: the plan when ``kind`` is "ok",
+        else the failure message."""
+        ok = kind == "ok"
+        return cls(
+            spec,
+            kind,
+            attempts,
+            plan=payload if ok else None,
+            message="" if ok else payload,
+            final=final,
+        )
+
 
 def _run_one(fn: Any, spec: JobSpec) -> tuple[str, Any]:
     try:
@@ -60,13 +74,7 @@ class SerialExecutor:
         fn = load_callable(job_fn)
         for spec in specs:
             kind, payload = _run_one(fn, spec)
-            yield Outcome(
-                spec,
-                kind,
-                1,
-                plan=payload if kind == "ok" else None,
-                message="" if kind == "ok" else payload,
-            )
+            yield Outcome.of(spec, kind, 1, payload)
 
 
 def _watch_parent(parent: int) -> None:
@@ -175,13 +183,7 @@ class ProcessExecutor:
                             pending.append((spec, attempt + 1))
                         yield Outcome(spec, kind, attempt, message=payload, final=not retry)
                     else:
-                        yield Outcome(
-                            spec,
-                            kind,
-                            attempt,
-                            plan=payload if kind == "ok" else None,
-                            message="" if kind == "ok" else payload,
-                        )
+                        yield Outcome.of(spec, kind, attempt, payload)
         finally:
             for w in pool:
                 w.stop(kill=w.job is not None)
@@ -287,14 +289,7 @@ class RayExecutor:
                     retry = kind in ("crash", "timeout") and attempt <= self.max_retries
                     if retry:
                         pending.append((spec, attempt + 1))
-                    yield Outcome(
-                        spec,
-                        kind,
-                        attempt,
-                        plan=payload if kind == "ok" else None,
-                        message="" if kind == "ok" else payload,
-                        final=not retry,
-                    )
+                    yield Outcome.of(spec, kind, attempt, payload, final=not retry)
         finally:
             for ref in inflight:
                 ray.cancel(ref, force=True)
