@@ -347,14 +347,11 @@ def schedule_reference(
 
 def _clearance(model, data, col: IKCollisions, q: np.ndarray) -> float:
     """Smallest ``d - lower`` [m] over the pairs of ``col`` at configuration ``q``."""
-    from cwbp_planner.stage3.collision_residual import distances_and_jacobians
+    from cwbp_planner.stage3.collision_residual import signed_distances
 
     if not col.pair_ids:
         return np.inf
-    pin.forwardKinematics(model, data, q)
-    objects = col.objects(range(len(col.pair_ids)))
-    d = distances_and_jacobians(model, data, objects, jacobians=False)[0]
-    return float(np.min(d - col.lower))
+    return float(np.min(signed_distances(model, data, col.geometry, q, col.pair_ids) - col.lower))
 
 
 def _refine_keys(model, phases, guide, collisions, reference, times, tolerance, com_braced):

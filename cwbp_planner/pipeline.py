@@ -236,8 +236,8 @@ def plan(
         report = check_plan(
             ctx, problem, result.t, result.xs, result.us, kd=s3.contact_gains[1], dt=s3.dt
         )
-        times["stage3" if n == 1 else f"stage3_attempt{n}"] = time.perf_counter() - t1
         prefix = "stage3" if n == 1 else f"stage3_attempt{n}"
+        times[prefix] = time.perf_counter() - t1
         for name, st in result.passes.items():  # pass times are inside "stage3"
             iters[f"{prefix}_{name}"] = st.iterations
         if best is None or _violation(report) < _violation(best[1]):

@@ -93,6 +93,14 @@ class ResidualModelCollisionDistances(crocoddyl.ResidualModelAbstract):
             data.Rx[i, : self.model.nv] = data.normal[i] @ (jb - ja)
 
 
+def signed_distances(model, data, geometry, q: np.ndarray, pair_ids: Sequence[int]) -> np.ndarray:
+    """Signed distances [m] (len(pair_ids),) of collision pairs ``pair_ids`` of ``geometry``
+    at configuration ``q`` (forward kinematics into ``data``)."""
+    pin.forwardKinematics(model, data, q)
+    objects = pair_objects(geometry, pair_ids)
+    return distances_and_jacobians(model, data, objects, jacobians=False)[0]
+
+
 def distances_and_jacobians(
     model, data, objects: Sequence[tuple], *, jacobians: bool = True
 ) -> tuple[np.ndarray, np.ndarray | None]:

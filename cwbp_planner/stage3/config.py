@@ -116,8 +116,6 @@ class Stage3Config:
     #: Yet pass 2 solved hole_step_over from the filter's pass 1 and not from the
     #: merit's: `FILTER_SETTINGS` keeps the filter.
     line_search: Literal["merit", "filter"] = "merit"
-    #: Pass 2's line search (None: as pass 1).
-    line_search_pass2: Literal["merit", "filter"] | None = None
     #: Early stop (pass 1 and the last pass-2 round): every ``early_stop_every`` SQP
     #: iterations, stop when gaps and constraint violation (CSQP's norms) are below
     #: ``early_stop_gap`` and the cost moved by less than ``early_stop_cost_rtol``

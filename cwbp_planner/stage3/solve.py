@@ -16,9 +16,8 @@ from dataclasses import dataclass, field
 import crocoddyl
 import mim_solvers
 import numpy as np
-import pinocchio as pin
 
-from cwbp_planner.stage3.collision_residual import distances_and_jacobians, pair_objects
+from cwbp_planner.stage3.collision_residual import signed_distances
 from cwbp_planner.stage3.config import Stage3Config
 from cwbp_planner.stage3.problem import RobotContext, Stage3Problem, knot_model, pair_allowances
 from cwbp_planner.stage3.seed import balanced_controls
@@ -52,10 +51,7 @@ class Stage3Result:
 
 def pair_distances(ctx: RobotContext, q: np.ndarray, pair_ids: list[int]) -> np.ndarray:
     """Signed distances [m] (len(pair_ids),) of geometry pairs at configuration ``q``."""
-    data = ctx.model.createData()
-    pin.forwardKinematics(ctx.model, data, q)
-    objects = pair_objects(ctx.geometry, pair_ids)
-    return distances_and_jacobians(ctx.model, data, objects, jacobians=False)[0]
+    return signed_distances(ctx.model, ctx.model.createData(), ctx.geometry, q, pair_ids)
 
 
 def collision_candidates(ctx: RobotContext, cfg: Stage3Config) -> list[int]:
@@ -265,7 +261,6 @@ def solve_stage3(
                 w_friction_barrier=cfg.w_friction_barrier_pass2,
                 max_qp_iters=cfg.max_qp_iters_pass2,
                 w_goal=cfg.w_goal_pass2,
-                line_search=cfg.line_search_pass2 or cfg.line_search,
             )
             if cfg.collision_penalty_iters > 0:
                 soft = passes.setdefault("pass2_soft", PassStats(collision_constraints=n_active))
