@@ -27,6 +27,7 @@ from typing import Any
 from cwbp_gym.dataset import Plan
 from cwbp_gym.errors import CwbpError, MissingDependencyError
 from cwbp_planner.jobs import JobSpec, load_callable
+from cwbp_planner.threads import THREADS_ENV, threads_per_worker
 
 __all__ = ["Outcome", "ProcessExecutor", "RayExecutor", "SerialExecutor", "make_executor"]
 
@@ -83,8 +84,9 @@ def _watch_parent(parent: int) -> None:
     os._exit(3)  # the driver is gone (even by SIGKILL): do not linger
 
 
-def _worker_main(conn: mpc.Connection, job_fn: str, parent: int) -> None:
+def _worker_main(conn: mpc.Connection, job_fn: str, parent: int, threads: int = 1) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the driver's to handle
+    os.environ.setdefault(THREADS_ENV, str(threads))  # the user's setting wins
     threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
     try:
         fn = load_callable(job_fn)
@@ -143,7 +145,7 @@ class ProcessExecutor:
         parent_end, child_end = ctx.Pipe()
         proc = ctx.Process(
             target=_worker_main,
-            args=(child_end, job_fn, os.getpid()),
+            args=(child_end, job_fn, os.getpid(), threads_per_worker(self.workers)),
             daemon=True,
             name="cwbp-build-worker",
         )
@@ -235,6 +237,7 @@ class ProcessExecutor:
 
 
 def _ray_task(job_fn: str, spec: JobSpec) -> tuple[str, Any]:
+    os.environ.setdefault(THREADS_ENV, "1")  # each task holds one CPU
     return _run_one(_cached_callable(job_fn), spec)
 
 

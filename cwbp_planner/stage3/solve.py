@@ -21,6 +21,7 @@ from cwbp_planner.stage3.collision_residual import signed_distances
 from cwbp_planner.stage3.config import Stage3Config
 from cwbp_planner.stage3.problem import RobotContext, Stage3Problem, knot_model, pair_allowances
 from cwbp_planner.stage3.seed import balanced_controls
+from cwbp_planner.threads import solver_threads
 
 log = logging.getLogger(__name__)
 
@@ -207,7 +208,11 @@ def build_shooting_problem(
         for k, t in enumerate(ts)
     ]
     running, terminal = models[:-1], models[-1]
-    return crocoddyl.ShootingProblem(np.asarray(problem.x0), running, terminal)
+    shooting = crocoddyl.ShootingProblem(np.asarray(problem.x0), running, terminal)
+    if not any(pairs_per_knot):
+        # With Python collision residuals crocoddyl runs one thread (and warns when set).
+        shooting.nthreads = solver_threads()
+    return shooting
 
 
 def _forces(ctx, shooting, xs, us, frames) -> dict[str, np.ndarray]:

@@ -166,3 +166,13 @@ def test_pass_two_reduces_penetration_of_pass_one(ctx):
     assert both.passes["pass2"].collision_constraints > 0
     after = check_plan(ctx, problem, both.t, both.xs, both.us, kd=50.0, dt=cfg2.dt)
     assert after.max_penetration < 0.8 * before.max_penetration
+
+
+def test_pass_one_problem_runs_the_configured_solver_threads(ctx, monkeypatch):
+    from cwbp_planner.stage3.solve import build_shooting_problem
+
+    problem = _two_phase_problem(ctx, ik_collisions=False)
+    ts = problem.knot_times(CFG.dt)
+    for threads in (1, 2):
+        monkeypatch.setenv("CWBP_SOLVER_THREADS", str(threads))
+        assert build_shooting_problem(ctx, CFG, problem, ts).nthreads == threads

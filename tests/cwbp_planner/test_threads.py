@@ -1,0 +1,56 @@
+"""Solver threads: read from CWBP_SOLVER_THREADS, split across executor workers, applied to
+the crocoddyl problems Stage 3 builds."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+from cwbp_gym.errors import CwbpError
+from cwbp_planner.executors import ProcessExecutor
+from cwbp_planner.jobs import Target, expand_jobs
+from cwbp_planner.threads import THREADS_ENV, available_cpus, solver_threads, threads_per_worker
+
+
+def _module(name: str):
+    spec = importlib.util.spec_from_file_location(name, Path(__file__).with_name(f"{name}.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+probe = _module("threads_probe_job")
+fake = _module("build_fake_job")
+
+
+def test_solver_threads_from_the_environment(monkeypatch):
+    monkeypatch.delenv(THREADS_ENV, raising=False)
+    assert solver_threads() == available_cpus() >= 1
+    monkeypatch.setenv(THREADS_ENV, "3")
+    assert solver_threads() == 3
+    for bad in ("0", "-1", "two"):
+        monkeypatch.setenv(THREADS_ENV, bad)
+        with pytest.raises(CwbpError, match=THREADS_ENV):
+            solver_threads()
+
+
+def test_threads_per_worker_splits_the_cpus():
+    cpus = available_cpus()
+    assert threads_per_worker(1) == cpus
+    assert threads_per_worker(cpus) == 1
+    assert threads_per_worker(4 * cpus) == 1  # never 0
+
+
+def _worker_threads(workers: int) -> set[str]:
+    specs = expand_jobs([Target.from_dict(fake.TARGETS[0])], trials=2, planner_config={})
+    ex = ProcessExecutor(workers=workers, job_timeout=60, max_retries=0)
+    return {o.message for o in ex.run(specs, probe.PROBE_JOB)}
+
+
+def test_process_workers_get_their_share_of_the_cpus(monkeypatch):
+    monkeypatch.delenv(THREADS_ENV, raising=False)
+    assert _worker_threads(2) == {f"RuntimeError: threads={threads_per_worker(2)}"}
+    monkeypatch.setenv(THREADS_ENV, "3")  # the user's setting wins
+    assert _worker_threads(2) == {"RuntimeError: threads=3"}

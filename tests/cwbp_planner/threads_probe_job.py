@@ -1,0 +1,16 @@
+"""A job function for the executor tests that reports the worker's solver threads (as the
+message of a deterministic error, so no plan needs to be built)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from cwbp_planner.jobs import JobSpec
+from cwbp_planner.threads import THREADS_ENV
+
+PROBE_JOB = f"{Path(__file__).resolve()}:run_job"
+
+
+def run_job(spec: JobSpec):
+    raise RuntimeError(f"threads={os.environ.get(THREADS_ENV)}")
