@@ -23,10 +23,6 @@ import numpy as np
 import pinocchio as pin
 
 
-def _skew(v: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
 def pair_objects(geometry, pair_ids: Sequence[int]) -> list[tuple]:
     """The (first, second) geometry objects of collision pairs ``pair_ids`` of ``geometry``."""
     pairs = [geometry.collisionPairs[p] for p in pair_ids]
@@ -39,21 +35,63 @@ def signed_distance_request() -> coal.DistanceRequest:
     return request
 
 
-def _distance(data, a, b, request: coal.DistanceRequest) -> coal.DistanceResult:
-    """coal's signed distance of objects ``a``, ``b`` at the joint placements in ``data``."""
-    result = coal.DistanceResult()
-    oa = data.oMi[a.parentJoint] * a.placement
-    ob = data.oMi[b.parentJoint] * b.placement
-    coal.distance(a.geometry, oa, b.geometry, ob, request, result)
-    return result
+class PairSet:
+    """A fixed list of geometry-object pairs, set up once for repeated distance queries:
+    each object's placement is computed once per query (pairs share objects) and each pair
+    has its own ``coal.ComputeDistance``; Jacobians are one NumPy expression over pairs."""
 
+    def __init__(self, objects: Sequence[tuple]) -> None:
+        index: dict[int, int] = {}
+        self.geoms: list = []
+        for a, b in objects:
+            for g in (a, b):
+                if id(g) not in index:
+                    index[id(g)] = len(self.geoms)
+                    self.geoms.append(g)
+        self.sides = np.array([(index[id(a)], index[id(b)]) for a, b in objects], int).reshape(
+            -1, 2
+        )  # (n, 2): object index of A, B
+        self.solvers = [coal.ComputeDistance(a.geometry, b.geometry) for a, b in objects]
+        self.joints = np.array([[a.parentJoint, b.parentJoint] for a, b in objects], int)
+        self.joints = self.joints.reshape(-1, 2)  # (n, 2)
+        self.used_joints = sorted({int(j) for j in self.joints.ravel() if j != 0})
+        self.request = signed_distance_request()
 
-def _point_jacobian(model, data, joint: int, point: np.ndarray) -> np.ndarray:
-    """Jacobian (3, nv) of a world point fixed to ``joint`` (zero for the universe)."""
-    if joint == 0:
-        return np.zeros((3, model.nv))
-    jac = pin.getJointJacobian(model, data, joint, pin.LOCAL_WORLD_ALIGNED)
-    return jac[:3] - _skew(point - data.oMi[joint].translation) @ jac[3:]
+    def __len__(self) -> int:
+        return len(self.solvers)
+
+    def distances(self, data) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Signed distances (n,) [m], witness points (n, 2, 3) [m] on A and B and unit
+        normals (n, 3) from A to B, at the joint placements in ``data``."""
+        placements = [data.oMi[g.parentJoint] * g.placement for g in self.geoms]
+        n = len(self.solvers)
+        d, witness, normal = np.empty(n), np.empty((n, 2, 3)), np.empty((n, 3))
+        for i, ((ia, ib), solver) in enumerate(zip(self.sides, self.solvers, strict=True)):
+            result = coal.DistanceResult()
+            solver(placements[ia], placements[ib], self.request, result)
+            d[i] = result.min_distance
+            witness[i, 0] = result.getNearestPoint1()
+            witness[i, 1] = result.getNearestPoint2()
+            normal[i] = result.normal
+        return d, witness, normal
+
+    def jacobians(self, model, data, witness: np.ndarray, normal: np.ndarray) -> np.ndarray:
+        """``∂d/∂q`` (n, nv) from the witness points and normals of `distances`, with the
+        joint Jacobians in ``data`` (``pin.computeJointJacobians`` done)."""
+        n = len(self.solvers)
+        jac = np.zeros((model.njoints, 6, model.nv))
+        origin = np.zeros((model.njoints, 3))
+        for j in self.used_joints:  # the universe (0) keeps a zero Jacobian
+            jac[j] = pin.getJointJacobian(model, data, j, pin.LOCAL_WORLD_ALIGNED)
+            origin[j] = data.oMi[j].translation
+        out = np.zeros((n, model.nv))
+        for side, sign in ((1, 1.0), (0, -1.0)):
+            joint = self.joints[:, side]
+            lever = witness[:, side] - origin[joint]  # (n, 3)
+            # nᵀ(J_lin − [r]ₓ J_ang) = nᵀ J_lin − (n × r)ᵀ J_ang
+            out += sign * np.einsum("pi,pij->pj", normal, jac[joint, :3])
+            out -= sign * np.einsum("pi,pij->pj", np.cross(normal, lever), jac[joint, 3:])
+        return out
 
 
 class ResidualDataCollisionDistances(crocoddyl.ResidualDataAbstract):
@@ -72,25 +110,19 @@ class ResidualModelCollisionDistances(crocoddyl.ResidualModelAbstract):
         self.geometry = geometry
         self.model = state.pinocchio
         self.objects = pair_objects(geometry, pair_ids)
-        self.request = signed_distance_request()
+        self.pairs = PairSet(self.objects)
 
     def createData(self, collector) -> ResidualDataCollisionDistances:
         return ResidualDataCollisionDistances(self, collector)
 
     def calc(self, data, x, u=None) -> None:
-        for i, (a, b) in enumerate(self.objects):
-            result = _distance(data.pinocchio, a, b, self.request)
-            data.r[i] = result.min_distance
-            data.witness[i, 0] = result.getNearestPoint1()
-            data.witness[i, 1] = result.getNearestPoint2()
-            data.normal[i] = result.normal
+        data.r[:], data.witness[:], data.normal[:] = self.pairs.distances(data.pinocchio)
 
     def calcDiff(self, data, x, u=None) -> None:
-        pdata = data.pinocchio
-        for i, (a, b) in enumerate(self.objects):
-            ja = _point_jacobian(self.model, pdata, a.parentJoint, data.witness[i, 0])
-            jb = _point_jacobian(self.model, pdata, b.parentJoint, data.witness[i, 1])
-            data.Rx[i, : self.model.nv] = data.normal[i] @ (jb - ja)
+        nv = self.model.nv
+        data.Rx[:, :nv] = self.pairs.jacobians(
+            self.model, data.pinocchio, data.witness, data.normal
+        )
 
 
 def signed_distances(model, data, geometry, q: np.ndarray, pair_ids: Sequence[int]) -> np.ndarray:
@@ -107,14 +139,6 @@ def distances_and_jacobians(
     """Signed distances ``d`` (n,) [m] and ``∂d/∂q`` (n, nv) (None without ``jacobians``)
     of geometry-object pairs ``objects`` (`pair_objects`) at the configuration whose joint
     placements and Jacobians are in ``data`` (``pin.computeJointJacobians`` done)."""
-    request = signed_distance_request()
-    d = np.empty(len(objects))
-    jac = np.zeros((len(objects), model.nv)) if jacobians else None
-    for i, (a, b) in enumerate(objects):
-        result = _distance(data, a, b, request)
-        d[i] = result.min_distance
-        if jacobians:
-            ja = _point_jacobian(model, data, a.parentJoint, result.getNearestPoint1())
-            jb = _point_jacobian(model, data, b.parentJoint, result.getNearestPoint2())
-            jac[i] = result.normal @ (jb - ja)
-    return d, jac
+    pairs = PairSet(objects)
+    d, witness, normal = pairs.distances(data)
+    return d, pairs.jacobians(model, data, witness, normal) if jacobians else None
