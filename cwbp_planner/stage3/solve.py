@@ -209,9 +209,10 @@ def build_shooting_problem(
     ]
     running, terminal = models[:-1], models[-1]
     shooting = crocoddyl.ShootingProblem(np.asarray(problem.x0), running, terminal)
-    if not any(pairs_per_knot):
+    threads = solver_threads()
+    if not any(pairs_per_knot) and shooting.nthreads != threads:
         # With Python collision residuals crocoddyl runs one thread (and warns when set).
-        shooting.nthreads = solver_threads()
+        shooting.nthreads = threads
     return shooting
 
 
