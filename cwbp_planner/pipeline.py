@@ -46,7 +46,7 @@ from cwbp_planner.stage3 import (
 )
 from cwbp_planner.stage3.config import FILTER_SETTINGS
 from cwbp_planner.stage3.problem import pair_allowances
-from cwbp_planner.stage3.solve import collision_candidates
+from cwbp_planner.stage3.solve import collision_candidates, polish_stage3
 from cwbp_planner.tolerances import CONE_TOL, DEFECT_TOL, LIMIT_TOL, PENETRATION_TOL
 
 
@@ -233,9 +233,15 @@ def plan(
         t1 = time.perf_counter()
         problem = _stage3_problem(ctx, s3, q0, phases, guide, obstacles)
         result = solve_stage3(problem, s3, ctx)
-        report = check_plan(
-            ctx, problem, result.t, result.xs, result.us, kd=s3.contact_gains[1], dt=s3.dt
-        )
+        report = _check(ctx, problem, result, s3)
+        if not report.feasible and s3.polish_iters > 0 and _violation(report) <= s3.polish_below:
+            polished = polish_stage3(problem, s3, ctx, result)
+            polished_report = _check(ctx, problem, polished, s3)
+            polished.passes["polish"].rejected = _violation(polished_report) >= _violation(report)
+            if not polished.passes["polish"].rejected:
+                result, report = polished, polished_report
+            else:
+                result.passes["polish"] = polished.passes["polish"]
         prefix = "stage3" if n == 1 else f"stage3_attempt{n}"
         times[prefix] = time.perf_counter() - t1
         for name, st in result.passes.items():  # pass times are inside "stage3"
@@ -273,6 +279,13 @@ def _stage3_problem(ctx, s3: Stage3Config, q0, phases, guide, obstacles) -> Stag
         state_reference=reference,
         obstacles=obstacles,
         tracked_frames=tuple(guide.control_points),
+    )
+
+
+def _check(ctx, problem: Stage3Problem, result, s3: Stage3Config) -> FeasibilityReport:
+    """The independent feasibility check of a Stage-3 result."""
+    return check_plan(
+        ctx, problem, result.t, result.xs, result.us, kd=s3.contact_gains[1], dt=s3.dt
     )
 
 

@@ -5,6 +5,11 @@ passes over knots with OpenMP, by default on every CPU. Two planner processes on
 cores then run four spinning OpenMP threads: a pass-1 CSQP iteration took 1.8x as long
 as with one thread each (``benchmarks/bench_solver_threads.py``). The process executor
 gives each worker ``CPUs // workers`` threads through ``CWBP_SOLVER_THREADS``.
+
+Only problems without Python-derived models run threaded (pass 1; pass 2's collision
+residual is Python), and once Python has created data for such a model crocoddyl keeps
+every later problem of the process on one thread: in one process only the first plan's
+pass 1 is threaded (`tests/cwbp_planner/test_threads.py`).
 """
 
 from __future__ import annotations

@@ -129,6 +129,20 @@ class Stage3Config:
     max_solve_time: float = 240.0
     early_stop_gap: float = 1e-3
     early_stop_cost_rtol: float = 1e-3
+    #: Polish (`solve.polish_stage3`): a plan that fails the independent check by a
+    #: little (worst violation at most ``polish_below`` times its tolerance,
+    #: `pipeline._violation`) gets up to ``polish_iters`` more CSQP iterations from where
+    #: it ended, under the merit line search with tighter QPs (``polish_max_qp_iters``,
+    #: ``polish_eps_abs``); the collision pairs near its own trajectory are hard, each no
+    #: closer than it is and no deeper than the accepted penetration less the margin.
+    #: hole_step_on from (0.031, 0.041) ended pass 2 with defect 1.75e-3 and a joint
+    #: 1.87e-3 rad past its limit; polished: feasible in 20 iterations (58 s). With the
+    #: pairs hard at their margins, or with merit weights 100 or 1000 on gaps and
+    #: constraints (mim-solvers: 10), the first step was already rejected.
+    polish_iters: int = 20
+    polish_below: float = 10.0
+    polish_max_qp_iters: int = 100
+    polish_eps_abs: float = 1e-4
     #: ADMM iterations per QP: the QP dominates an SQP iteration (~10 ms per 100 QP
     #: iterations per 100 knots); 50 with eps_abs 1e-3 keeps the SQP steps useful.
     max_qp_iters: int = 50

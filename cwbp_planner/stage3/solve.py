@@ -22,6 +22,7 @@ from cwbp_planner.stage3.config import Stage3Config
 from cwbp_planner.stage3.problem import RobotContext, Stage3Problem, knot_model, pair_allowances
 from cwbp_planner.stage3.seed import balanced_controls
 from cwbp_planner.threads import solver_threads
+from cwbp_planner.tolerances import PENETRATION_TOL
 
 log = logging.getLogger(__name__)
 
@@ -226,6 +227,57 @@ def _forces(ctx, shooting, xs, us, frames) -> dict[str, np.ndarray]:
     return out
 
 
+def _pass2_config(cfg: Stage3Config) -> Stage3Config:
+    """Pass-2 weights and QP budget: the collision pass and the polish use them."""
+    return dataclasses.replace(
+        cfg,
+        w_friction_barrier=cfg.w_friction_barrier_pass2,
+        max_qp_iters=cfg.max_qp_iters_pass2,
+        w_goal=cfg.w_goal_pass2,
+    )
+
+
+def polish_stage3(
+    problem: Stage3Problem, cfg: Stage3Config, ctx: RobotContext, result: Stage3Result
+) -> Stage3Result:
+    """Up to ``cfg.polish_iters`` more CSQP iterations from ``result``: pass-2 costs, the
+    collision pairs within ``collision_activation`` of ``result``'s own trajectory hard
+    (bounds below), QPs of ``polish_max_qp_iters`` ADMM iterations at ``polish_eps_abs``
+    and the merit line search. The returned result carries ``result``'s passes and a
+    "polish" pass; whether it is better is the caller's (independent) check."""
+    ts = result.t
+    xs, us = [np.array(x) for x in result.xs], [np.array(u) for u in result.us]
+    collisions = cfg.self_collision or cfg.environment_collision
+    active = active_collision_pairs(ctx, cfg, problem, ts, result.xs) if collisions else None
+    lower = None
+    if active:
+        # A pair may not get closer than it is, nor stay deeper than the accepted
+        # penetration less the margin; the polish is for gaps and limits, not clearance.
+        lower = [
+            {p: min(b, max(d, b - PENETRATION_TOL)) for p, (d, b) in row.items()}
+            for row in _effective_distances(ctx, cfg, problem, ts, result.xs, active)
+        ]
+    cfgp = dataclasses.replace(
+        _pass2_config(cfg),
+        max_qp_iters=cfg.polish_max_qp_iters,
+        eps_abs=cfg.polish_eps_abs,
+        line_search="merit",
+    )
+    shooting = build_shooting_problem(ctx, cfgp, problem, ts, active, lower_per_knot=lower)
+    solver = _solver(shooting, cfgp)
+    n_active = sum(len(a) for a in active) if active else 0
+    stats = PassStats(collision_constraints=n_active)
+    _run(solver, xs, us, cfg.polish_iters, stats, cfgp)
+    xs, us = [np.array(x) for x in solver.xs], [np.array(u) for u in solver.us]
+    return dataclasses.replace(
+        result,
+        xs=np.asarray(xs),
+        us=np.asarray(us),
+        forces=_forces(ctx, shooting, xs, us, sorted(result.forces)),
+        passes={**result.passes, "polish": stats},
+    )
+
+
 def solve_stage3(
     problem: Stage3Problem,
     cfg: Stage3Config,
@@ -262,12 +314,7 @@ def solve_stage3(
         active = active_collision_pairs(ctx, cfg, problem, ts, np.asarray(xs))
         n_active = sum(len(a) for a in active)
         if n_active:
-            cfg2 = dataclasses.replace(
-                cfg,
-                w_friction_barrier=cfg.w_friction_barrier_pass2,
-                max_qp_iters=cfg.max_qp_iters_pass2,
-                w_goal=cfg.w_goal_pass2,
-            )
+            cfg2 = _pass2_config(cfg)
             if cfg.collision_penalty_iters > 0:
                 soft = passes.setdefault("pass2_soft", PassStats(collision_constraints=n_active))
                 shooting = build_shooting_problem(

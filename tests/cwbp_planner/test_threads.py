@@ -4,6 +4,9 @@ the crocoddyl problems Stage 3 builds."""
 from __future__ import annotations
 
 import importlib.util
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -54,3 +57,39 @@ def test_process_workers_get_their_share_of_the_cpus(monkeypatch):
     assert _worker_threads(2) == {f"RuntimeError: threads={threads_per_worker(2)}"}
     monkeypatch.setenv(THREADS_ENV, "3")  # the user's setting wins
     assert _worker_threads(2) == {"RuntimeError: threads=3"}
+
+
+_PROBE = """
+import importlib.util
+spec = importlib.util.spec_from_file_location("fg", {path!r})
+fg = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(fg)
+from cwbp_planner.stage3 import RobotContext
+from cwbp_planner.stage3.solve import build_shooting_problem
+ctx = RobotContext.build()
+problem = fg._two_phase_problem(ctx, ik_collisions=False)
+ts = problem.knot_times(fg.CFG.dt)
+before = build_shooting_problem(ctx, fg.CFG, problem, ts).nthreads
+pass2 = build_shooting_problem(ctx, fg.CFG, problem, ts, [ctx.self_pairs[:1]] * len(ts))
+pass2.runningModels[0].createData()  # as the plan's force and feasibility read-outs do
+after = build_shooting_problem(ctx, fg.CFG, problem, ts).nthreads
+print(before, after)
+"""
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_pass_one_problems_run_the_configured_threads_until_a_python_residual(threads):
+    """A fresh process's pass-1 problem runs CWBP_SOLVER_THREADS; once Python creates the
+    data of a model holding a Python-derived residual (pass 2's collision residual),
+    crocoddyl runs every later problem of the process on one thread."""
+    pytest.importorskip("crocoddyl")
+    path = Path(__file__).parent / "stage3" / "test_stage3_flat_ground.py"
+    out = subprocess.run(
+        [sys.executable, "-c", _PROBE.format(path=str(path))],
+        env={**os.environ, THREADS_ENV: str(threads)},
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
+    )
+    assert out.stdout.split() == [str(threads), "1"]

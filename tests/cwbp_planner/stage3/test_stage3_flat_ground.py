@@ -168,11 +168,18 @@ def test_pass_two_reduces_penetration_of_pass_one(ctx):
     assert after.max_penetration < 0.8 * before.max_penetration
 
 
-def test_pass_one_problem_runs_the_configured_solver_threads(ctx, monkeypatch):
-    from cwbp_planner.stage3.solve import build_shooting_problem
+def test_polish_makes_a_stopped_early_plan_feasible(ctx):
+    from cwbp_planner.pipeline import _check, _violation
+    from cwbp_planner.stage3.solve import polish_stage3
 
-    problem = _two_phase_problem(ctx, ik_collisions=False)
-    ts = problem.knot_times(CFG.dt)
-    for threads in (1, 2):
-        monkeypatch.setenv("CWBP_SOLVER_THREADS", str(threads))
-        assert build_shooting_problem(ctx, CFG, problem, ts).nthreads == threads
+    problem = _two_phase_problem(ctx)
+    cfg = dataclasses.replace(CFG, max_iter_pass1=6, max_qp_iters=50, eps_abs=1e-3)
+    early = solve_stage3(problem, cfg, ctx)
+    before = _check(ctx, problem, early, cfg)
+    assert not before.feasible and before.dynamics_defect > 1e-2  # stopped far from converged
+    polished = polish_stage3(problem, cfg, ctx, early)
+    after = _check(ctx, problem, polished, cfg)
+    assert after.feasible, after.reason
+    assert _violation(after) < _violation(before)
+    assert set(polished.passes) == {"pass1", "polish"} and polished.passes["polish"].iterations
+    assert polished.forces.keys() == early.forces.keys()
