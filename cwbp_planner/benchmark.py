@@ -15,8 +15,10 @@ from __future__ import annotations
 
 import json
 import multiprocessing
+import multiprocessing.connection as mpc
+import os
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -25,6 +27,8 @@ from tqdm import tqdm
 
 from cwbp_gym.errors import CwbpError
 from cwbp_gym.registry import list_sequences, load_sequence, load_testbed
+from cwbp_planner.jobs import load_callable
+from cwbp_planner.threads import THREADS_ENV, threads_per_worker
 
 #: The paper's Table I (success out of 10, mean (std) solve time [s]); REFERENCE.md.
 PAPER_TABLE1: dict[str, dict[str, str]] = {
@@ -172,6 +176,54 @@ def load_trials(path: Path) -> list[Trial]:
         raise CwbpError(f"{path}: not a benchmark trial list ({exc}); move it away") from exc
 
 
+def _trial_process(conn, threads: int, trial_fn: str, job: tuple) -> None:
+    os.environ.setdefault(THREADS_ENV, str(threads))
+    try:
+        conn.send(("ok", load_callable(trial_fn)(*job)))
+    except Exception as exc:  # reported as a failed trial, not a lost run
+        conn.send(("error", f"{type(exc).__name__}: {exc}"))
+
+
+def _failed_trial(job: tuple, reason: str) -> Trial:
+    config, sequence, base_xy = job
+    return Trial(config, sequence, tuple(base_xy), False, reason, float("nan"))
+
+
+def _run_in_processes(
+    jobs: list[tuple],
+    workers: int,
+    record: Callable[[Trial], None],
+    trial_fn: str = "cwbp_planner.benchmark:run_trial",
+) -> None:
+    """Each trial ``trial_fn(config, sequence, base_xy)`` in its own spawned process,
+    ``workers`` at a time, each with its share of the CPUs as solver threads. A process
+    that dies (a crash in native code) or raises becomes a failed trial with the reason,
+    and the other trials go on."""
+    ctx = multiprocessing.get_context("spawn")
+    threads = threads_per_worker(workers)
+    pending, running = list(jobs), {}
+    while pending or running:
+        while pending and len(running) < workers:
+            job = pending.pop(0)
+            parent, child = ctx.Pipe(duplex=False)
+            proc = ctx.Process(
+                target=_trial_process, args=(child, threads, trial_fn, job), daemon=True
+            )
+            proc.start()
+            child.close()
+            running[parent] = (proc, job)
+        for conn in mpc.wait(list(running)):
+            proc, job = running.pop(conn)
+            try:
+                kind, payload = conn.recv()
+            except (EOFError, OSError):
+                proc.join()
+                kind, payload = "error", f"planner process died (exit code {proc.exitcode})"
+            conn.close()
+            proc.join()
+            record(payload if kind == "ok" else _failed_trial(job, payload))
+
+
 def run_benchmark(
     *,
     testbeds: list[str] | None,
@@ -186,7 +238,8 @@ def run_benchmark(
 ) -> list[Trial]:
     """Run every (config, sequence, position) and write the table, JSON and Fig. 5.
 
-    ``workers`` > 1 plans in that many processes (each single-threaded); with ``resume``
+    ``workers`` > 1 plans each trial in its own process, that many at a time (a crash
+    is a failed trial with its reason); with ``resume``
     the trials already in ``out/table1.json`` are kept and not re-planned, and the table
     covers every configuration and sequence present."""
     names = sequences or list_sequences()
@@ -211,14 +264,14 @@ def run_benchmark(
         tmp.replace(out / "table1.json")  # an interrupted write never truncates the record
 
     if workers > 1 and len(jobs) > 1:
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            futures = [pool.submit(run_trial, *j) for j in jobs]
-            for f in as_completed(futures):
-                record(f.result())
+        _run_in_processes(jobs, workers, record)
     else:
         for j in jobs:
-            record(run_trial(*j))
+            try:
+                trial = run_trial(*j)
+            except Exception as exc:  # as in the trial processes: a failed trial, not a lost run
+                trial = _failed_trial(j, f"{type(exc).__name__}: {exc}")
+            record(trial)
     bar.close()
     from cwbp_planner.pipeline import PIPELINE_CONFIGS  # Table I's row order
 

@@ -3,6 +3,8 @@ baseline guide, build targets, benchmark tables; one full plan (slow)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -172,3 +174,19 @@ def test_benchmark_resume_keeps_earlier_trials_and_plans_only_the_rest(tmp_path,
     (tmp_path / "table1.json").write_text("{broken")
     with pytest.raises(CwbpError, match=r"table1\.json"):
         benchmark.run_benchmark(trials=1, configs=["full"], resume=True, **kw)
+
+
+def test_benchmark_trial_processes_survive_crashes_and_errors(monkeypatch):
+    from cwbp_planner.threads import THREADS_ENV, threads_per_worker
+
+    monkeypatch.delenv(THREADS_ENV, raising=False)
+    fake = str(Path(__file__).with_name("bench_fake_trial.py").resolve()) + ":run_trial"
+    jobs = [("full", s, (0.0, 0.1)) for s in ("hole_step_over", "crash", "raise", "stairs")]
+    got = []
+    benchmark._run_in_processes(jobs, 2, got.append, trial_fn=fake)
+    by_seq = {t.sequence: t for t in got}
+    assert sorted(by_seq) == sorted(s for _, s, _ in jobs)  # every trial is recorded once
+    assert not by_seq["crash"].feasible and "exit code 6" in by_seq["crash"].reason
+    assert not by_seq["raise"].feasible and "ValueError: no such spawn" in by_seq["raise"].reason
+    for ok in ("hole_step_over", "stairs"):
+        assert by_seq[ok].feasible and by_seq[ok].reason == f"threads={threads_per_worker(2)}"
