@@ -13,6 +13,7 @@ Initial base positions are drawn uniformly (seeded) from the testbed's spawn dom
 
 from __future__ import annotations
 
+import faulthandler
 import json
 import multiprocessing
 import multiprocessing.connection as mpc
@@ -177,6 +178,7 @@ def load_trials(path: Path) -> list[Trial]:
 
 
 def _trial_process(conn, threads: int, trial_fn: str, job: tuple) -> None:
+    faulthandler.enable()  # a native crash prints the Python stack it happened under
     os.environ.setdefault(THREADS_ENV, str(threads))
     try:
         conn.send(("ok", load_callable(trial_fn)(*job)))

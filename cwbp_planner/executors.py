@@ -13,6 +13,7 @@ The job function is passed by import path and resolved inside each worker.
 from __future__ import annotations
 
 import collections
+import faulthandler
 import functools
 import multiprocessing as mp
 import multiprocessing.connection as mpc
@@ -86,6 +87,7 @@ def _watch_parent(parent: int) -> None:
 
 def _worker_main(conn: mpc.Connection, job_fn: str, parent: int, threads: int = 1) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the driver's to handle
+    faulthandler.enable()  # a native crash prints the Python stack it happened under
     os.environ.setdefault(THREADS_ENV, str(threads))  # the user's setting wins
     threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
     try:
