@@ -119,10 +119,12 @@ class ResidualModelCollisionDistances(crocoddyl.ResidualModelAbstract):
         data.r[:], data.witness[:], data.normal[:] = self.pairs.distances(data.pinocchio)
 
     def calcDiff(self, data, x, u=None) -> None:
-        nv = self.model.nv
-        data.Rx[:, :nv] = self.pairs.jacobians(
-            self.model, data.pinocchio, data.witness, data.normal
-        )
+        rows = self.pairs.jacobians(self.model, data.pinocchio, data.witness, data.normal)
+        rx = data.Rx  # a view; eigenpy hands a one-pair (1, ndx) Jacobian over as (ndx,)
+        if rx.ndim == 1:
+            rx[: self.model.nv] = rows[0]
+        else:
+            rx[:, : self.model.nv] = rows
 
 
 def signed_distances(model, data, geometry, q: np.ndarray, pair_ids: Sequence[int]) -> np.ndarray:

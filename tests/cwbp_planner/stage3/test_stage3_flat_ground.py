@@ -183,3 +183,25 @@ def test_polish_makes_a_stopped_early_plan_feasible(ctx):
     assert _violation(after) < _violation(before)
     assert set(polished.passes) == {"pass1", "polish"} and polished.passes["polish"].iterations
     assert polished.forces.keys() == early.forces.keys()
+
+
+def test_one_pair_collision_residual_fills_its_jacobian(ctx):
+    """eigenpy hands a (1, ndx) Rx over as a 1-D array: one pair must still write its row
+    (it raised IndexError inside CSQP, which aborts the process)."""
+    m = ctx.model
+    q = pin.neutral(m)
+    q[7:] = g1.standing_joint_positions()
+    x = np.concatenate([q, np.zeros(m.nv)])
+    rows = []
+    for ids in (ctx.self_pairs[:1], ctx.self_pairs[:3]):
+        residual = ResidualModelCollisionDistances(ctx.state, 27, ctx.geometry, ids)
+        pdata = m.createData()
+        pin.forwardKinematics(m, pdata, q)
+        pin.computeJointJacobians(m, pdata, q)
+        data = residual.createData(crocoddyl.DataCollectorMultibody(pdata))
+        residual.calc(data, x)
+        residual.calcDiff(data, x)
+        rows.append(np.atleast_2d(np.array(data.Rx)))
+    assert rows[0].shape == (1, m.nv * 2)
+    assert np.abs(rows[0][0]).max() > 0
+    np.testing.assert_allclose(rows[0][0], rows[1][0], atol=1e-12)
