@@ -177,18 +177,23 @@ def load_trials(path: Path) -> list[Trial]:
         raise CwbpError(f"{path}: not a benchmark trial list ({exc}); move it away") from exc
 
 
-def _trial_process(conn, threads: int, trial_fn: str, job: tuple) -> None:
-    faulthandler.enable()  # a native crash prints the Python stack it happened under
-    os.environ.setdefault(THREADS_ENV, str(threads))
-    try:
-        conn.send(("ok", load_callable(trial_fn)(*job)))
-    except Exception as exc:  # reported as a failed trial, not a lost run
-        conn.send(("error", f"{type(exc).__name__}: {exc}"))
-
-
 def _failed_trial(job: tuple, reason: str) -> Trial:
     config, sequence, base_xy = job
     return Trial(config, sequence, tuple(base_xy), False, reason, float("nan"))
+
+
+def _guarded_trial(fn: Callable[..., Trial], job: tuple) -> Trial:
+    """``fn(*job)``, or a failed trial naming the exception it raised (not a lost run)."""
+    try:
+        return fn(*job)
+    except Exception as exc:
+        return _failed_trial(job, f"{type(exc).__name__}: {exc}")
+
+
+def _trial_process(conn, threads: int, trial_fn: str, job: tuple) -> None:
+    faulthandler.enable()  # a native crash prints the Python stack it happened under
+    os.environ.setdefault(THREADS_ENV, str(threads))
+    conn.send(_guarded_trial(load_callable(trial_fn), job))
 
 
 def _run_in_processes(
@@ -217,13 +222,13 @@ def _run_in_processes(
         for conn in mpc.wait(list(running)):
             proc, job = running.pop(conn)
             try:
-                kind, payload = conn.recv()
+                trial = conn.recv()
             except (EOFError, OSError):
                 proc.join()
-                kind, payload = "error", f"planner process died (exit code {proc.exitcode})"
+                trial = _failed_trial(job, f"planner process died (exit code {proc.exitcode})")
             conn.close()
             proc.join()
-            record(payload if kind == "ok" else _failed_trial(job, payload))
+            record(trial)
 
 
 def run_benchmark(
@@ -269,11 +274,7 @@ def run_benchmark(
         _run_in_processes(jobs, workers, record)
     else:
         for j in jobs:
-            try:
-                trial = run_trial(*j)
-            except Exception as exc:  # as in the trial processes: a failed trial, not a lost run
-                trial = _failed_trial(j, f"{type(exc).__name__}: {exc}")
-            record(trial)
+            record(_guarded_trial(run_trial, j))
     bar.close()
     from cwbp_planner.pipeline import PIPELINE_CONFIGS  # Table I's row order
 
