@@ -2,8 +2,8 @@
 
 crocoddyl parallelises a shooting problem's ``calc``/``calcDiff`` and CSQP's backward
 passes over knots with OpenMP, by default on every CPU. Two planner processes on two
-cores then run four spinning OpenMP threads: a pass-1 CSQP iteration took 1.8x as long
-as with one thread each (``benchmarks/bench_solver_threads.py``). The process executor
+cores then run four spinning OpenMP threads: a pass-1 CSQP iteration took 2.17 s against
+1.60 s with one thread each (``benchmarks/bench_solver_threads.py``). The process executor
 gives each worker ``CPUs // workers`` threads through ``CWBP_SOLVER_THREADS``.
 
 Only problems without Python-derived models run threaded (pass 1; pass 2's collision
