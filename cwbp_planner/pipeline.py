@@ -46,7 +46,11 @@ from cwbp_planner.stage3 import (
 )
 from cwbp_planner.stage3.config import FILTER_SETTINGS
 from cwbp_planner.stage3.problem import pair_allowances
-from cwbp_planner.stage3.solve import collision_candidates, polish_stage3
+from cwbp_planner.stage3.solve import (
+    active_collision_pairs,
+    collision_candidates,
+    polish_stage3,
+)
 from cwbp_planner.tolerances import CONE_TOL, DEFECT_TOL, LIMIT_TOL, PENETRATION_TOL
 
 
@@ -78,24 +82,19 @@ class PipelineConfig:
         return json.loads(json.dumps(dataclasses.asdict(self), default=str))
 
 
-#: Every configuration plans Stage 3 with `FILTER_SETTINGS` first and retries with the
-#: `Stage3Config` defaults (the ablation applied to both).
-_FIRST, _RETRY = FILTER_SETTINGS, Stage3Config()
+#: Every configuration plans Stage 3 once, with `FILTER_SETTINGS`, and polishes it
+#: (`_polish`). A retry with the `Stage3Config` defaults (``stage3_retry``, still
+#: available) rescued none of the 12 trials that needed it in the two benchmark runs in
+#: this order (docs/benchmark, 25 trials: 9 retries, 0 feasible; 3 of 5 before) and cost
+#: 230-730 s per failed plan.
+_STAGE3 = FILTER_SETTINGS
 PIPELINE_CONFIGS: dict[str, PipelineConfig] = {
-    "full": PipelineConfig(stage3=_FIRST, stage3_retry=_RETRY),
-    "no-knee": PipelineConfig(
-        name="no-knee", guide=GuideConfig(use_knees=False), stage3=_FIRST, stage3_retry=_RETRY
-    ),
-    "lin-interp": PipelineConfig(
-        name="lin-interp", linear_interpolation=True, stage3=_FIRST, stage3_retry=_RETRY
-    ),
-    "no-stage2": PipelineConfig(
-        name="no-stage2", guide=GuideConfig(stage2=False), stage3=_FIRST, stage3_retry=_RETRY
-    ),
+    "full": PipelineConfig(stage3=_STAGE3),
+    "no-knee": PipelineConfig(name="no-knee", guide=GuideConfig(use_knees=False), stage3=_STAGE3),
+    "lin-interp": PipelineConfig(name="lin-interp", linear_interpolation=True, stage3=_STAGE3),
+    "no-stage2": PipelineConfig(name="no-stage2", guide=GuideConfig(stage2=False), stage3=_STAGE3),
     "no-dyn-pass": PipelineConfig(
-        name="no-dyn-pass",
-        stage3=dataclasses.replace(_FIRST, dynamic_pass=False),
-        stage3_retry=dataclasses.replace(_RETRY, dynamic_pass=False),
+        name="no-dyn-pass", stage3=dataclasses.replace(_STAGE3, dynamic_pass=False)
     ),
 }
 
@@ -234,14 +233,8 @@ def plan(
         problem = _stage3_problem(ctx, s3, q0, phases, guide, obstacles)
         result = solve_stage3(problem, s3, ctx)
         report = _check(ctx, problem, result, s3)
-        if not report.feasible and s3.polish_iters > 0 and _violation(report) <= s3.polish_below:
-            polished = polish_stage3(problem, s3, ctx, result)
-            polished_report = _check(ctx, problem, polished, s3)
-            polished.passes["polish"].rejected = _violation(polished_report) >= _violation(report)
-            if not polished.passes["polish"].rejected:
-                result, report = polished, polished_report
-            else:
-                result.passes["polish"] = polished.passes["polish"]
+        if _wants_polish(report, s3):
+            result, report = _polish(ctx, problem, s3, result, report)
         prefix = "stage3" if n == 1 else f"stage3_attempt{n}"
         times[prefix] = time.perf_counter() - t1
         for name, st in result.passes.items():  # pass times are inside "stage3"
@@ -258,6 +251,35 @@ def plan(
         report,
         guide,
     )
+
+
+def _polish(ctx, problem: Stage3Problem, s3: Stage3Config, result, report):
+    """`polish_stage3` ``result``, then once more: from the same start with the pairs it
+    ran into too when it ended deeper than ``polish_penetration`` (and than its start),
+    or from its own end when it got better and is still worth a polish. Returns the best
+    of ``result`` and the polishes by the independent check, its passes recording each
+    polish ("polish", "polish2"; ``rejected`` unless kept)."""
+    tried = []
+    start, start_report, also = result, report, None
+    for name in ("polish", "polish2"):
+        polished = polish_stage3(problem, s3, ctx, start, also=also)
+        stats = polished.passes.pop("polish")
+        rep = _check(ctx, problem, polished, s3)
+        tried.append((name, stats, polished, rep))
+        if rep.max_penetration > max(s3.polish_penetration, start_report.max_penetration):
+            also = active_collision_pairs(ctx, s3, problem, start.t, polished.xs)
+        elif _violation(rep) < _violation(start_report) and _wants_polish(rep, s3):
+            start, start_report, also = polished, rep, None
+        else:
+            break
+    best_result, best_report = result, report
+    for _, _, polished, rep in tried:
+        if _violation(rep) < _violation(best_report):
+            best_result, best_report = polished, rep
+    for _name, stats, polished, _ in tried:
+        stats.rejected = polished is not best_result
+    passes = {**result.passes, **{name: stats for name, stats, _, _ in tried}}
+    return dataclasses.replace(best_result, passes=passes), best_report
 
 
 def _stage3_problem(ctx, s3: Stage3Config, q0, phases, guide, obstacles) -> Stage3Problem:
@@ -287,6 +309,15 @@ def _check(ctx, problem: Stage3Problem, result, s3: Stage3Config) -> Feasibility
     return check_plan(
         ctx, problem, result.t, result.xs, result.us, kd=s3.contact_gains[1], dt=s3.dt
     )
+
+
+def _wants_polish(report: FeasibilityReport, s3: Stage3Config) -> bool:
+    """Whether an infeasible plan is worth `polish_stage3`: it misses by a little
+    (``polish_below``) or is collision-free enough (``polish_penetration``) that only
+    gaps and limits are left."""
+    if report.feasible or s3.polish_iters <= 0:
+        return False
+    return _violation(report) <= s3.polish_below or report.max_penetration <= s3.polish_penetration
 
 
 def _violation(report: FeasibilityReport) -> float:

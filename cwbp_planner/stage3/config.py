@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+from cwbp_planner.tolerances import PENETRATION_TOL
+
 
 @dataclass(frozen=True, kw_only=True)
 class Stage3Config:
@@ -78,6 +80,10 @@ class Stage3Config:
     collision_rounds: int = 3
     collision_round_iters: int = 8
     pass2_retry_gap: float = 1e-2
+    #: Active-set rounds of pass 2 (`solve._active_set_round`): 1 = once, when a pair
+    #: pass 2 did not constrain ends deeper than the accepted penetration, solve pass 2
+    #: again with the pairs near its plan too; 0 = never.
+    active_set_rounds: int = 1
     #: ADMM iterations per QP in pass 2 (its QPs carry the collision rows).
     max_qp_iters_pass2: int = 50
     #: Keep the IK reference postures (the seed and x_reg target) collision-free too:
@@ -139,8 +145,15 @@ class Stage3Config:
     #: 1.87e-3 rad past its limit; polished: feasible in 20 iterations (58 s). With the
     #: pairs hard at their margins, or with merit weights 100 or 1000 on gaps and
     #: constraints (mim-solvers: 10), the first step was already rejected.
-    polish_iters: int = 20
+    #: A plan whose largest penetration is within ``polish_penetration`` [m] is
+    #: polished too, however large its gaps: hole_step_on from (-0.046, -0.048) ended
+    #: pass 2 (filter line search, from a pass 1 stalled at gaps 56) collision-free with
+    #: gaps 17 and defect 0.97; polished (60 iterations, 118 s): feasible. Unpolished,
+    #: its second attempt ended 10 cm deep (919 s in all). The polish stops early like
+    #: pass 1 (every 10 iterations, `early_stop_gap` / `early_stop_cost_rtol`).
+    polish_iters: int = 100
     polish_below: float = 10.0
+    polish_penetration: float = PENETRATION_TOL
     polish_max_qp_iters: int = 100
     polish_eps_abs: float = 1e-4
     #: ADMM iterations per QP: the QP dominates an SQP iteration (~10 ms per 100 QP
@@ -153,11 +166,12 @@ class Stage3Config:
 #: The earlier Stage-3 settings, before this config's defaults changed: filter line
 #: search, crocoddyl's quasi-static seed, piecewise-geodesic IK reference without
 #: refinement, CoM weight 10 throughout, full iteration budgets; same contact model. The
-#: pipeline's first Stage-3 attempt, the defaults its retry (`PipelineConfig.stage3_retry`):
-#: the defaults' pass 1 converges where this one stalls (hole_step_on from (-0.046,
-#: -0.048): gaps 3e-5 in 30 iterations vs 850 after 60; tilted stairs: 2.5e-7 vs 80), but
-#: from this one's pass 1 pass 2 planned hole_step_over feasibly and from the defaults'
-#: it did not, and this one's first attempts are the faster ones where they succeed.
+#: pipeline's Stage-3 settings (the defaults were its retry, `PipelineConfig.stage3_retry`,
+#: until measured to rescue no plan). The defaults' pass 1 converges where this one
+#: stalls (hole_step_on from (-0.046, -0.048): gaps 3e-5 in 30 iterations vs 850 after
+#: 60; tilted stairs: 2.5e-7 vs 80), but from this one's pass 1 pass 2 planned
+#: hole_step_over feasibly and from the defaults' it did not, and this one's successes
+#: are the faster ones.
 FILTER_SETTINGS = Stage3Config(
     line_search="filter",
     seed="quasi-static",

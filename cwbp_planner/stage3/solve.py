@@ -173,6 +173,42 @@ def _collision_pass(ctx, cfg, cfg2, problem, ts, xs, us, active, rounds: int, st
     return xs, us, shooting
 
 
+def _active_set_round(ctx, cfg, cfg2, problem, ts, start, st, xs, active, rounds, passes, r):
+    """Pass 2 constrains the pairs near pass 1's trajectory only; a limb it moves can end
+    in a pair it was not told about (hole_step_over from (0.011, 0.023): the right foot
+    12.8 cm into the wall at three knots, every constrained pair satisfied). When an
+    unconstrained pair of the kept pass-2 plan (``st``, ``xs``) is deeper than its bound
+    by more than the accepted penetration, pass 2 runs again from pass 1 (``start``)
+    with the pairs near either trajectory ("pass2_active_set", "pass2_active_set2",
+    ...; ``rounds`` continuation rounds as the kept pass 2). Returns (stats, xs, us,
+    shooting, active) of the new pass when its deepest pair (of the union) is shallower
+    than the kept one's and its gaps within 10x of them, else None."""
+    near = active_collision_pairs(ctx, cfg, problem, ts, np.asarray(xs))
+    missed = [sorted(set(b) - set(a)) for a, b in zip(active, near, strict=True)]
+    rows = _effective_distances(ctx, cfg, problem, ts, np.asarray(xs), missed)
+    depth = max((b - d for row in rows for d, b in row.values()), default=0.0)
+    if depth <= PENETRATION_TOL:
+        return None
+    union = [sorted(set(a) | set(b)) for a, b in zip(active, near, strict=True)]
+    name = "pass2_active_set" + ("" if r == 1 else str(r))
+    st2 = passes.setdefault(name, PassStats(collision_constraints=sum(len(u) for u in union)))
+    xs2, us2, shooting2 = _collision_pass(
+        ctx, cfg, cfg2, problem, ts, start[0], start[1], union, rounds, st2
+    )
+
+    # CSQP's norms sum over knots; the depths are per pair: compare the deepest pair of
+    # the union in both plans, and keep the gaps within 10x (or the retry threshold).
+    def deepest(trajectory) -> float:
+        rows = _effective_distances(ctx, cfg, problem, ts, np.asarray(trajectory), union)
+        return max((b - d for row in rows for d, b in row.values()), default=0.0)
+
+    if deepest(xs2) < deepest(xs) and st2.gap_norm <= max(10.0 * st.gap_norm, cfg.pass2_retry_gap):
+        st.rejected = True
+        return st2, xs2, us2, shooting2, union
+    st2.rejected = True
+    return None
+
+
 def _effective_distances(ctx, cfg, problem, ts, xs, active) -> list[dict[int, tuple]]:
     """Per knot, {pair: (distance, bound)} [m] of the active pairs: where each starts and
     the bound it must reach (the margin less its contact allowance)."""
@@ -238,17 +274,25 @@ def _pass2_config(cfg: Stage3Config) -> Stage3Config:
 
 
 def polish_stage3(
-    problem: Stage3Problem, cfg: Stage3Config, ctx: RobotContext, result: Stage3Result
+    problem: Stage3Problem,
+    cfg: Stage3Config,
+    ctx: RobotContext,
+    result: Stage3Result,
+    *,
+    also: list[list[int]] | None = None,
 ) -> Stage3Result:
     """Up to ``cfg.polish_iters`` more CSQP iterations from ``result``: pass-2 costs, the
     collision pairs within ``collision_activation`` of ``result``'s own trajectory hard
     (bounds below), QPs of ``polish_max_qp_iters`` ADMM iterations at ``polish_eps_abs``
-    and the merit line search. The returned result carries ``result``'s passes and a
+    and the merit line search. ``also``: per knot, more pair ids to constrain (those an
+    earlier polish ran into). The returned result carries ``result``'s passes and a
     "polish" pass; whether it is better is the caller's (independent) check."""
     ts = result.t
     xs, us = [np.array(x) for x in result.xs], [np.array(u) for u in result.us]
     collisions = cfg.self_collision or cfg.environment_collision
     active = active_collision_pairs(ctx, cfg, problem, ts, result.xs) if collisions else None
+    if active and also:
+        active = [sorted(set(a) | set(b)) for a, b in zip(active, also, strict=True)]
     lower = None
     if active:
         # A pair may not get closer than it is, nor stay deeper than the accepted
@@ -262,6 +306,7 @@ def polish_stage3(
         max_qp_iters=cfg.polish_max_qp_iters,
         eps_abs=cfg.polish_eps_abs,
         line_search="merit",
+        early_stop_every=10,
     )
     shooting = build_shooting_problem(ctx, cfgp, problem, ts, active, lower_per_knot=lower)
     solver = _solver(shooting, cfgp)
@@ -342,6 +387,14 @@ def solve_stage3(
             _, st, xs, us, shooting = best
             for other in tried:
                 other[1].rejected = other is not best
+            rounds = 1 if best is tried[0] else cfg.collision_rounds
+            for r in range(1, cfg.active_set_rounds + 1):
+                better = _active_set_round(
+                    ctx, cfg, cfg2, problem, ts, (xs1, us1), st, xs, active, rounds, passes, r
+                )
+                if better is None:
+                    break
+                st, xs, us, shooting, active = better
             # CSQP can leave pass 2 far from dynamically consistent when the collision
             # constraints fight the guides; then the pass-1 plan (whose verdict the
             # independent check still gives) is the better one to return.

@@ -20,6 +20,8 @@ from cwbp_planner.jobs import registry_targets
 
 
 def test_configs_cover_table1_and_unknown_names_are_refused():
+    import dataclasses
+
     assert set(pipeline.PIPELINE_CONFIGS) == {
         "full",
         "no-knee",
@@ -32,11 +34,12 @@ def test_configs_cover_table1_and_unknown_names_are_refused():
     assert not pipeline.pipeline_config("no-dyn-pass").stage3.dynamic_pass
     with pytest.raises(CwbpError, match="valid"):
         pipeline.pipeline_config("fastest")
-    # Every configuration retries Stage 3 with the alternative settings, keeping its ablation.
+    # Every configuration plans Stage 3 with the same settings, up to its ablation.
+    full = pipeline.pipeline_config("full").stage3
     for cfg in pipeline.PIPELINE_CONFIGS.values():
+        assert cfg.stage3_retry is None
         assert cfg.stage3.line_search == "filter"
-        assert cfg.stage3_retry is not None and cfg.stage3_retry.line_search == "merit"
-        assert cfg.stage3_retry.dynamic_pass == cfg.stage3.dynamic_pass
+        assert dataclasses.replace(cfg.stage3, dynamic_pass=True) == full
 
 
 def test_retry_must_share_the_contact_model_and_the_better_attempt_is_kept():
@@ -66,6 +69,20 @@ def test_retry_must_share_the_contact_model_and_the_better_attempt_is_kept():
     gappy = report(dynamics_defect=0.5)  # 500x its tolerance: worse than 8 cm deep
     order = sorted([gappy, deep, ok, shallow], key=pipeline._violation)
     assert [id(r) for r in order] == [id(r) for r in (ok, shallow, deep, gappy)]
+
+    # The polish takes near misses and collision-free plans with gaps, not deep ones.
+    s3 = Stage3Config()
+    near = report(dynamics_defect=5e-3, joint_position_violation=2e-3)
+    deep_and_gappy = report(dynamics_defect=0.5, max_penetration=0.08)
+    assert [pipeline._wants_polish(r, s3) for r in (ok, near, gappy, deep_and_gappy)] == [
+        False,
+        True,
+        True,
+        False,
+    ]
+    assert pipeline._wants_polish(shallow, s3)  # 1.2x the accepted penetration
+    assert not pipeline._wants_polish(report(max_penetration=0.3), s3)  # 12x
+    assert not pipeline._wants_polish(near, dataclasses.replace(s3, polish_iters=0))
 
 
 def test_stage3_phases_follow_the_sequence_and_move_start_contacts_with_the_spawn():

@@ -159,12 +159,14 @@ def test_pass_two_reduces_penetration_of_pass_one(ctx):
     problem = _two_phase_problem(ctx, palm_shift=0.11, ik_collisions=False)
     cfg1 = dataclasses.replace(CFG, friction="hard")
     pass1 = solve_stage3(problem, cfg1, ctx)
-    before = check_plan(ctx, problem, pass1.t, pass1.xs, pass1.us, kd=50.0, dt=cfg1.dt)
+    before = check_plan(
+        ctx, problem, pass1.t, pass1.xs, pass1.us, kd=cfg1.contact_gains[1], dt=cfg1.dt
+    )
     assert before.max_penetration > 0.02  # the case collides without pass 2
     cfg2 = dataclasses.replace(cfg1, self_collision=True, max_iter_pass2=15)
     both = solve_stage3(problem, cfg2, ctx)
     assert both.passes["pass2"].collision_constraints > 0
-    after = check_plan(ctx, problem, both.t, both.xs, both.us, kd=50.0, dt=cfg2.dt)
+    after = check_plan(ctx, problem, both.t, both.xs, both.us, kd=cfg2.contact_gains[1], dt=cfg2.dt)
     assert after.max_penetration < 0.8 * before.max_penetration
 
 
@@ -205,3 +207,40 @@ def test_one_pair_collision_residual_fills_its_jacobian(ctx):
     assert rows[0].shape == (1, m.nv * 2)
     assert np.abs(rows[0][0]).max() > 0
     np.testing.assert_allclose(rows[0][0], rows[1][0], atol=1e-12)
+
+
+def test_active_set_round_adds_the_pairs_pass_two_missed(ctx):
+    """A pass 2 that left a colliding pair unconstrained (here: none constrained, the
+    palm in the torso) is solved again from pass 1 with the pairs near its plan."""
+    from cwbp_planner.stage3.solve import (
+        PassStats,
+        _active_set_round,
+        _pass2_config,
+        active_collision_pairs,
+    )
+
+    problem = _two_phase_problem(ctx, palm_shift=0.11, ik_collisions=False)
+    cfg = dataclasses.replace(CFG, friction="hard", self_collision=True, max_iter_pass2=40)
+    cfg2 = _pass2_config(cfg)
+    pass1 = solve_stage3(problem, dataclasses.replace(cfg, self_collision=False), ctx)
+    before = check_plan(
+        ctx, problem, pass1.t, pass1.xs, pass1.us, kd=cfg.contact_gains[1], dt=cfg.dt
+    )
+    assert before.max_penetration > 0.02
+    ts, start = pass1.t, (list(pass1.xs), list(pass1.us))
+    blind = PassStats(gap_norm=1e-6, constraint_norm=1e-6)  # consistent, nothing constrained
+    passes: dict[str, PassStats] = {}
+    out = _active_set_round(
+        ctx, cfg, cfg2, problem, ts, start, blind, pass1.xs, [[] for _ in ts], 1, passes, 1
+    )
+    assert out is not None and blind.rejected and not passes["pass2_active_set"].rejected
+    st, xs, us, _, active = out
+    assert active == active_collision_pairs(ctx, cfg, problem, ts, pass1.xs)
+    after = check_plan(
+        ctx, problem, ts, np.asarray(xs), np.asarray(us), kd=cfg.contact_gains[1], dt=cfg.dt
+    )
+    assert after.max_penetration < 0.5 * before.max_penetration
+    assert after.dynamics_defect < 1e-2
+    # Nothing missed any more: no second round.
+    again = _active_set_round(ctx, cfg, cfg2, problem, ts, start, st, xs, active, 1, {}, 2)
+    assert again is None
