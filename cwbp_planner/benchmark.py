@@ -133,29 +133,31 @@ def markdown_table(trials: list[Trial], configs: list[str], sequences: list[str]
 
 def margin_plot(trials: list[Trial], out: Path) -> None:
     """Fig. 5: smallest joint-limit margin and smallest signed distance over time, each
-    feasible trial of each sequence one line."""
+    feasible trial of each sequence one line; the full pipeline's trials only when the
+    run has any (the paper's figure is of the full method)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     ok = [t for t in trials if t.feasible and t.t]
+    if any(t.config == "full" for t in ok):
+        ok = [t for t in ok if t.config == "full"]
     seqs = sorted({t.sequence for t in ok})
     fig, axes = plt.subplots(
         2, max(1, len(seqs)), figsize=(4.5 * max(1, len(seqs)), 6), squeeze=False, sharex="col"
     )
     for j, s in enumerate(seqs):
         for t in (x for x in ok if x.sequence == s):
-            axes[0, j].plot(t.t, t.joint_margin, lw=1, alpha=0.8, label=t.config)
+            axes[0, j].plot(t.t, t.joint_margin, lw=1, alpha=0.8)
             axes[1, j].plot(t.t, 100 * np.asarray(t.min_distance), lw=1, alpha=0.8)
         axes[0, j].set_title(s, fontsize=9)
         axes[1, j].axhline(0.0, color="k", lw=0.8)
         axes[1, j].set_xlabel("time [s]")
     axes[0, 0].set_ylabel("min joint-limit margin [rad]")
     axes[1, 0].set_ylabel("min signed distance [cm]")
-    if seqs:
-        axes[0, 0].legend(fontsize=7)
-    fig.suptitle("Safety margins of feasible plans (paper Fig. 5)")
+    configs = ", ".join(sorted({t.config for t in ok}))
+    fig.suptitle(f"Safety margins of feasible plans ({configs}; paper Fig. 5)")
     fig.tight_layout()
     fig.savefig(out, dpi=110)
     plt.close(fig)

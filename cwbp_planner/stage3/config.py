@@ -150,7 +150,10 @@ class Stage3Config:
     #: pass 2 (filter line search, from a pass 1 stalled at gaps 56) collision-free with
     #: gaps 17 and defect 0.97; polished (60 iterations, 118 s): feasible. Unpolished,
     #: its second attempt ended 10 cm deep (919 s in all). The polish stops early like
-    #: pass 1 (every 10 iterations, `early_stop_gap` / `early_stop_cost_rtol`).
+    #: pass 1 (every 10 iterations, `early_stop_gap` / `early_stop_cost_rtol`); 100
+    #: iterations because hole_step_on from (0.036, -0.047) went from gaps 9.9 to
+    #: defect 3.6e-2 in 60 and 1.5e-3 in 88 (the 240 s cap). `pipeline._polish` runs a
+    #: second polish where the first helped and is still worth one, or ran into pairs.
     polish_iters: int = 100
     polish_below: float = 10.0
     polish_penetration: float = PENETRATION_TOL

@@ -207,3 +207,35 @@ def test_benchmark_trial_processes_survive_crashes_and_errors(monkeypatch):
     assert not by_seq["raise"].feasible and "ValueError: no such spawn" in by_seq["raise"].reason
     for ok in ("hole_step_over", "stairs"):
         assert by_seq[ok].feasible and by_seq[ok].reason == f"threads={threads_per_worker(2)}"
+
+
+def test_margin_plot_draws_the_full_pipelines_feasible_trials(tmp_path, monkeypatch):
+    def trial(config: str, feasible: bool) -> benchmark.Trial:
+        return benchmark.Trial(
+            config=config,
+            sequence="hole_step_over",
+            base_xy=(0.0, 0.0),
+            feasible=feasible,
+            reason="" if feasible else "x",
+            solve_time=1.0,
+            stage_times={},
+            t=[0.0, 0.04],
+            min_distance=[0.01, 0.02],
+            joint_margin=[0.1, 0.2],
+        )
+
+    import matplotlib.axes
+
+    drawn = []
+    plot = matplotlib.axes.Axes.plot
+    monkeypatch.setattr(
+        matplotlib.axes.Axes, "plot", lambda self, *a, **k: drawn.append(a) or plot(self, *a, **k)
+    )
+    out = tmp_path / "fig5.png"
+    trials = [trial("full", True), trial("full", False), trial("no-knee", True)]
+    benchmark.margin_plot(trials, out)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert len(drawn) == 2  # one feasible full trial: its margin and its distance
+    drawn.clear()
+    benchmark.margin_plot([trials[2]], out)  # no full trial: the ablation's are drawn
+    assert len(drawn) == 2
