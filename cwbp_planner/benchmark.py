@@ -68,6 +68,8 @@ class Trial:
     reason: str
     solve_time: float  # [s], all stages
     stage_times: dict[str, float] = field(default_factory=dict)
+    #: Iterations per stage and Stage-3 pass (`Plan.solver_iterations`: which passes ran).
+    iterations: dict[str, int] = field(default_factory=dict)
     t: list[float] = field(default_factory=list)
     min_distance: list[float] = field(default_factory=list)
     joint_margin: list[float] = field(default_factory=list)
@@ -101,6 +103,7 @@ def run_trial(config: str, sequence: str, base_xy) -> Trial:
         reason=p.feasibility.reason,
         solve_time=elapsed,
         stage_times=dict(p.solve_times),
+        iterations={k: int(v) for k, v in p.solver_iterations.items()},
         t=p.t.tolist(),
         min_distance=[] if rep is None else rep.min_distance.tolist(),
         joint_margin=[] if rep is None else rep.joint_margin.tolist(),

@@ -84,9 +84,9 @@ class PipelineConfig:
 
 #: Every configuration plans Stage 3 once, with `FILTER_SETTINGS`, and polishes it
 #: (`_polish`). A retry with the `Stage3Config` defaults (``stage3_retry``, still
-#: available) rescued none of the 12 trials that needed it in the two benchmark runs in
-#: this order (docs/benchmark, 25 trials: 9 retries, 0 feasible; 3 of 5 before) and cost
-#: 230-730 s per failed plan.
+#: available) rescued none of the 12 plans that needed it in the two benchmark runs in
+#: this order (the 25-trial run: 9 retries, none feasible; the 5-trial run before it: 3,
+#: none) and cost 230-730 s per failed plan.
 _STAGE3 = FILTER_SETTINGS
 PIPELINE_CONFIGS: dict[str, PipelineConfig] = {
     "full": PipelineConfig(stage3=_STAGE3),
