@@ -184,29 +184,39 @@ def _active_set_round(ctx, cfg, cfg2, problem, ts, start, st, xs, active, rounds
     shooting, active) of the new pass when its deepest pair (of the union) is shallower
     than the kept one's and its gaps within 10x of them, else None."""
     near = active_collision_pairs(ctx, cfg, problem, ts, np.asarray(xs))
-    missed = [sorted(set(b) - set(a)) for a, b in zip(active, near, strict=True)]
-    rows = _effective_distances(ctx, cfg, problem, ts, np.asarray(xs), missed)
-    depth = max((b - d for row in rows for d, b in row.values()), default=0.0)
-    if depth <= PENETRATION_TOL:
+    union = union_pairs(active, near)
+    kept_rows = _effective_distances(ctx, cfg, problem, ts, np.asarray(xs), union)
+    missed = [
+        {p: db for p, db in row.items() if p not in constrained}
+        for row, constrained in zip(kept_rows, map(set, active), strict=True)
+    ]
+    if _deepest(missed) <= PENETRATION_TOL:
         return None
-    union = [sorted(set(a) | set(b)) for a, b in zip(active, near, strict=True)]
     name = "pass2_active_set" + ("" if r == 1 else str(r))
     st2 = passes.setdefault(name, PassStats(collision_constraints=sum(len(u) for u in union)))
     xs2, us2, shooting2 = _collision_pass(
         ctx, cfg, cfg2, problem, ts, start[0], start[1], union, rounds, st2
     )
-
     # CSQP's norms sum over knots; the depths are per pair: compare the deepest pair of
     # the union in both plans, and keep the gaps within 10x (or the retry threshold).
-    def deepest(trajectory) -> float:
-        rows = _effective_distances(ctx, cfg, problem, ts, np.asarray(trajectory), union)
-        return max((b - d for row in rows for d, b in row.values()), default=0.0)
-
-    if deepest(xs2) < deepest(xs) and st2.gap_norm <= max(10.0 * st.gap_norm, cfg.pass2_retry_gap):
+    new_rows = _effective_distances(ctx, cfg, problem, ts, np.asarray(xs2), union)
+    if _deepest(new_rows) < _deepest(kept_rows) and st2.gap_norm <= max(
+        10.0 * st.gap_norm, cfg.pass2_retry_gap
+    ):
         st.rejected = True
         return st2, xs2, us2, shooting2, union
     st2.rejected = True
     return None
+
+
+def union_pairs(a: list[list[int]], b: list[list[int]]) -> list[list[int]]:
+    """Per knot, the sorted union of two per-knot lists of pair ids."""
+    return [sorted(set(x) | set(y)) for x, y in zip(a, b, strict=True)]
+
+
+def _deepest(rows: list[dict[int, tuple]]) -> float:
+    """How far [m] the deepest pair of `_effective_distances` rows is below its bound."""
+    return max((b - d for row in rows for d, b in row.values()), default=0.0)
 
 
 def _effective_distances(ctx, cfg, problem, ts, xs, active) -> list[dict[int, tuple]]:
@@ -292,7 +302,7 @@ def polish_stage3(
     collisions = cfg.self_collision or cfg.environment_collision
     active = active_collision_pairs(ctx, cfg, problem, ts, result.xs) if collisions else None
     if active and also:
-        active = [sorted(set(a) | set(b)) for a, b in zip(active, also, strict=True)]
+        active = union_pairs(active, also)
     lower = None
     if active:
         # A pair may not get closer than it is, nor stay deeper than the accepted
