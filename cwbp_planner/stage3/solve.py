@@ -35,7 +35,7 @@ class PassStats:
     kkt: float = float("nan")
     constraint_norm: float = float("nan")
     gap_norm: float = float("nan")  # dynamics gaps left by the multiple-shooting solve
-    rejected: bool = False  # pass 2 ended with larger gaps than pass 1: pass 1 is kept
+    rejected: bool = False  # its plan was not kept (another attempt, or pass 1, was)
     collision_constraints: int = 0
 
 
@@ -207,6 +207,23 @@ def _active_set_round(ctx, cfg, cfg2, problem, ts, start, st, xs, active, rounds
         return st2, xs2, us2, shooting2, union
     st2.rejected = True
     return None
+
+
+def _falls_back_to_pass1(ctx, cfg, problem, ts, st: PassStats, gap1: float, xs, active) -> bool:
+    """Whether the pass-1 plan replaces the kept pass-2 plan (``st``, ``xs``, pairs
+    ``active``): when CSQP left pass 2 far from dynamically consistent (gaps above
+    ``max(100 gap1, 1)``, the collision constraints fighting the guides) *and* it is not
+    collision-free (a pair, of those it constrained or those near its own trajectory,
+    deeper than the accepted penetration below its bound). A collision-free pass 2 is
+    kept however large its gaps: the pipeline's polish closes gaps, not penetrations
+    (hole_step_on from (0.036, -0.047): pass 2 ended collision-free with gaps 9.9 and was
+    replaced by pass 1, 14.7 cm deep, which 100 polish iterations did not pull out;
+    polished from pass 2 it reached defect 1.5e-3)."""
+    if st.gap_norm <= max(100.0 * gap1, 1.0):
+        return False
+    xs = np.asarray(xs)
+    pairs = union_pairs(active, active_collision_pairs(ctx, cfg, problem, ts, xs))
+    return _deepest(_effective_distances(ctx, cfg, problem, ts, xs, pairs)) > PENETRATION_TOL
 
 
 def union_pairs(a: list[list[int]], b: list[list[int]]) -> list[list[int]]:
@@ -405,10 +422,7 @@ def solve_stage3(
                 if better is None:
                     break
                 st, xs, us, shooting, active = better
-            # CSQP can leave pass 2 far from dynamically consistent when the collision
-            # constraints fight the guides; then the pass-1 plan (whose verdict the
-            # independent check still gives) is the better one to return.
-            if st.gap_norm > max(100.0 * gap1, 1.0):
+            if _falls_back_to_pass1(ctx, cfg, problem, ts, st, gap1, xs, active):
                 st.rejected = True
                 xs, us = xs1, us1
 

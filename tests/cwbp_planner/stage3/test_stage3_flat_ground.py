@@ -244,3 +244,26 @@ def test_active_set_round_adds_the_pairs_pass_two_missed(ctx):
     # Nothing missed any more: no second round.
     again = _active_set_round(ctx, cfg, cfg2, problem, ts, start, st, xs, active, 1, {}, 2)
     assert again is None
+
+
+def test_pass_one_replaces_a_gappy_pass_two_only_when_it_collides(ctx):
+    """A pass 2 left far from consistent falls back to pass 1 unless it is collision-free
+    (the polish closes gaps, not penetrations); a consistent one is always kept."""
+    from cwbp_planner.stage3.solve import PassStats, _falls_back_to_pass1
+
+    cfg = dataclasses.replace(CFG, friction="hard", self_collision=True)
+    colliding = _two_phase_problem(ctx, palm_shift=0.11, ik_collisions=False)
+    free = _two_phase_problem(ctx)
+    off = dataclasses.replace(cfg, self_collision=False)
+    for problem, collides in ((colliding, True), (free, False)):
+        plan = solve_stage3(problem, off, ctx)
+        depth = check_plan(
+            ctx, problem, plan.t, plan.xs, plan.us, kd=cfg.contact_gains[1], dt=cfg.dt
+        ).max_penetration
+        assert (depth > 0.025) == collides
+        none = [[] for _ in plan.t]  # the pairs near its own plan are found anyway
+        gappy, consistent = PassStats(gap_norm=50.0), PassStats(gap_norm=1e-4)
+        args = (ctx, cfg, problem, plan.t)
+        assert _falls_back_to_pass1(*args, gappy, 1e-6, plan.xs, none) == collides
+        assert not _falls_back_to_pass1(*args, consistent, 1e-6, plan.xs, none)
+        assert not _falls_back_to_pass1(*args, gappy, 1.0, plan.xs, none)  # gaps within 100x
