@@ -183,9 +183,7 @@ def _active_set_round(ctx, cfg, cfg2, problem, ts, start, st, xs, active, rounds
     ...; ``rounds`` continuation rounds as the kept pass 2). Returns (stats, xs, us,
     shooting, active) of the new pass when its deepest pair (of the union) is shallower
     than the kept one's and its gaps within 10x of them, else None."""
-    near = active_collision_pairs(ctx, cfg, problem, ts, np.asarray(xs))
-    union = union_pairs(active, near)
-    kept_rows = _effective_distances(ctx, cfg, problem, ts, np.asarray(xs), union)
+    union, kept_rows = _pairs_near(ctx, cfg, problem, ts, xs, active)
     missed = [
         {p: db for p, db in row.items() if p not in constrained}
         for row, constrained in zip(kept_rows, map(set, active), strict=True)
@@ -221,9 +219,15 @@ def _falls_back_to_pass1(ctx, cfg, problem, ts, st: PassStats, gap1: float, xs, 
     polished from pass 2 it reached defect 1.5e-3)."""
     if st.gap_norm <= max(100.0 * gap1, 1.0):
         return False
+    return _deepest(_pairs_near(ctx, cfg, problem, ts, xs, active)[1]) > PENETRATION_TOL
+
+
+def _pairs_near(ctx, cfg, problem, ts, xs, active) -> tuple[list[list[int]], list[dict]]:
+    """Per knot, the union of pairs ``active`` and those within ``collision_activation``
+    of trajectory ``xs``, and their `_effective_distances` rows along ``xs``."""
     xs = np.asarray(xs)
-    pairs = union_pairs(active, active_collision_pairs(ctx, cfg, problem, ts, xs))
-    return _deepest(_effective_distances(ctx, cfg, problem, ts, xs, pairs)) > PENETRATION_TOL
+    union = union_pairs(active, active_collision_pairs(ctx, cfg, problem, ts, xs))
+    return union, _effective_distances(ctx, cfg, problem, ts, xs, union)
 
 
 def union_pairs(a: list[list[int]], b: list[list[int]]) -> list[list[int]]:
