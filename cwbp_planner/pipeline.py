@@ -313,11 +313,14 @@ def _check(ctx, problem: Stage3Problem, result, s3: Stage3Config) -> Feasibility
 
 def _wants_polish(report: FeasibilityReport, s3: Stage3Config) -> bool:
     """Whether an infeasible plan is worth `polish_stage3`: it misses by a little
-    (``polish_below``) or is collision-free enough (``polish_penetration``) that only
-    gaps and limits are left."""
+    (``polish_below``) or is shallow enough (``polish_gate_penetration``) for the polish
+    to pull its pairs out while it closes the gaps and limits."""
     if report.feasible or s3.polish_iters <= 0:
         return False
-    return _violation(report) <= s3.polish_below or report.max_penetration <= s3.polish_penetration
+    return (
+        _violation(report) <= s3.polish_below
+        or report.max_penetration <= s3.polish_gate_penetration
+    )
 
 
 def _violation(report: FeasibilityReport) -> float:

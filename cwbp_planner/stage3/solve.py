@@ -99,6 +99,11 @@ def _run(
         done += int(solver.iter)
         if converged or chunk <= 0:
             break
+        if int(solver.iter) == 0:
+            # No step accepted from (xs, us): calling again from the same point only
+            # repeats the failed line search (~3 s each), until the time cap.
+            log.info("CSQP: no step accepted after %d iterations; stopping", done)
+            break
         xs, us = solver.xs, solver.us
         cost = float(solver.cost)
         consistent = max(solver.gap_norm, solver.constraint_norm) <= cfg.early_stop_gap

@@ -81,6 +81,10 @@ def test_retry_must_share_the_contact_model_and_the_better_attempt_is_kept():
         False,
     ]
     assert pipeline._wants_polish(shallow, s3)  # 1.2x the accepted penetration
+    # Gappy and up to twice the accepted penetration deep: polished (the polish holds
+    # its pairs to the accepted penetration); deeper: not.
+    assert pipeline._wants_polish(report(dynamics_defect=0.4, max_penetration=0.04), s3)
+    assert not pipeline._wants_polish(report(dynamics_defect=0.4, max_penetration=0.06), s3)
     assert not pipeline._wants_polish(report(max_penetration=0.3), s3)  # 12x
     assert not pipeline._wants_polish(near, dataclasses.replace(s3, polish_iters=0))
 

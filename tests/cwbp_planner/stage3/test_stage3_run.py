@@ -1,0 +1,63 @@
+"""`solve._run`: the chunked CSQP driver (early stop, time cap, stalled line search)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+pytest.importorskip("crocoddyl")
+pytest.importorskip("mim_solvers")
+
+from cwbp_planner.stage3.config import Stage3Config
+from cwbp_planner.stage3.solve import PassStats, _run
+
+
+class FakeSolver:
+    """Stands in for `mim_solvers.SolverCSQP`: ``steps[i]`` iterations accepted by the
+    i-th ``solve`` call (0 = the line search rejected the first step); the cost falls by
+    ``1 / (call + 1)`` per call, the gaps stay above the early-stop threshold."""
+
+    def __init__(self, steps: list[int]):
+        self.steps, self.calls = steps, 0
+        self.xs, self.us = [0.0], [0.0]
+        self.iter, self.cost = 0, 100.0
+        self.gap_norm, self.constraint_norm, self.KKT = 1.0, 1.0, 1.0
+        self.max_solve_time = 0.0
+
+    def solve(self, xs, us, n, is_feasible):
+        accepted = self.steps[min(self.calls, len(self.steps) - 1)]
+        self.calls += 1
+        self.iter = min(accepted, n)
+        self.cost -= self.iter / self.calls
+        return False
+
+
+CFG = dataclasses.replace(Stage3Config(), early_stop_every=10, max_solve_time=5.0)
+
+
+def test_run_stops_when_a_call_accepts_no_step():
+    solver = FakeSolver([10, 0])
+    stats = PassStats()
+    _run(solver, [0.0], [0.0], 100, stats, CFG)
+    # One chunk of 10, one call that moved nothing; not a spin of failed calls until
+    # the 5 s cap.
+    assert solver.calls == 2
+    assert stats.iterations == 10
+    assert not stats.converged
+
+
+def test_run_spends_the_budget_in_chunks_while_steps_are_accepted():
+    solver = FakeSolver([10])
+    stats = PassStats()
+    _run(solver, [0.0], [0.0], 35, stats, CFG)
+    assert solver.calls == 4  # 10 + 10 + 10 + 5
+    assert stats.iterations == 35
+
+
+def test_run_without_early_stop_calls_the_solver_once():
+    solver = FakeSolver([0])
+    stats = PassStats()
+    _run(solver, [0.0], [0.0], 60, stats, CFG, early_stop=False)
+    assert solver.calls == 1
+    assert stats.iterations == 0
