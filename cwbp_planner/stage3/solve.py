@@ -99,11 +99,13 @@ def _run(
         done += int(solver.iter)
         if converged or chunk <= 0:
             break
-        if int(solver.iter) == 0:
-            # No step accepted from (xs, us): calling again from the same point only
-            # repeats the failed line search (~3 s each), until the time cap.
-            log.info("CSQP: no step accepted after %d iterations; stopping", done)
-            break
+        # A call that accepted no step is called again from the same point: the QP's
+        # ADMM duals and rho carry over, so each call runs ``max_qp_iters`` more ADMM
+        # iterations on the same QP until its step passes the line search (the tilted
+        # stairs from (-0.046, -0.019): polished feasible in 60 iterations after such
+        # retries, 0 iterations and infeasible when stopped at the first); one that never
+        # passes spins until the time cap (the stairs from (-0.020, -0.003): 60 calls of
+        # ~3-4 s in the 240 s).
         xs, us = solver.xs, solver.us
         cost = float(solver.cost)
         consistent = max(solver.gap_norm, solver.constraint_norm) <= cfg.early_stop_gap

@@ -1,4 +1,4 @@
-"""`solve._run`: the chunked CSQP driver (early stop, time cap, stalled line search)."""
+"""`solve._run`: the chunked CSQP driver (iteration budget in chunks, retried calls)."""
 
 from __future__ import annotations
 
@@ -36,14 +36,14 @@ class FakeSolver:
 CFG = dataclasses.replace(Stage3Config(), early_stop_every=10, max_solve_time=5.0)
 
 
-def test_run_stops_when_a_call_accepts_no_step():
-    solver = FakeSolver([10, 0])
+def test_run_calls_again_after_a_call_that_accepts_no_step():
+    # Each call runs more ADMM iterations on the same QP (mim-solvers keeps its duals
+    # and rho), which is what lets a rejected first step pass later.
+    solver = FakeSolver([10, 0, 0, 10])
     stats = PassStats()
-    _run(solver, [0.0], [0.0], 100, stats, CFG)
-    # One chunk of 10, one call that moved nothing; not a spin of failed calls until
-    # the 5 s cap.
-    assert solver.calls == 2
-    assert stats.iterations == 10
+    _run(solver, [0.0], [0.0], 30, stats, CFG)
+    assert solver.calls == 5  # 10, 0, 0, 10, 10
+    assert stats.iterations == 30
     assert not stats.converged
 
 
