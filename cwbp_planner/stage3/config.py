@@ -145,7 +145,7 @@ class Stage3Config:
     #: 1.87e-3 rad past its limit; polished: feasible in 20 iterations (58 s). With the
     #: pairs hard at their margins, or with merit weights 100 or 1000 on gaps and
     #: constraints (mim-solvers: 10), the first step was already rejected.
-    #: A plan whose largest penetration is within ``polish_gate_penetration`` is
+    #: A plan whose largest penetration is within ``polish_gate_penetration`` [m] is
     #: polished too, however large its gaps: hole_step_on from (-0.046, -0.048) ended
     #: pass 2 (filter line search, from a pass 1 stalled at gaps 56) collision-free with
     #: gaps 17 and defect 0.97; polished (60 iterations, 118 s): feasible. Unpolished,
@@ -154,13 +154,12 @@ class Stage3Config:
     #: iterations because hole_step_on from (0.036, -0.047) went from gaps 9.9 to
     #: defect 3.6e-2 in 60 and 1.5e-3 in 88 (the 240 s cap). `pipeline._polish` runs a
     #: second polish where the first helped and is still worth one, or ran into pairs.
-    #: ``polish_gate_penetration`` [m]: a plan is polished however large its gaps when
-    #: its largest penetration is within this (twice the accepted penetration; the polish
-    #: then holds each pair no deeper than the accepted penetration less the margin).
-    #: With the gate at the accepted penetration, the tilted stairs from (0.023, -0.013)
-    #: ended its collision pass 4.0 cm deep with gaps 29 unpolished; polished from there:
-    #: feasible. ``polish_penetration`` [m]: a polish that ends deeper than this (and
-    #: than its start) is retried with the pairs it ran into.
+    #: ``polish_gate_penetration`` [m] is twice the accepted penetration (the polish holds
+    #: each pair to the accepted one): with the gate at the accepted penetration, the
+    #: tilted stairs from (0.023, -0.013) ended its collision pass 4.0 cm deep with gaps
+    #: 29 unpolished; polished from there: feasible. ``polish_penetration`` [m]: a polish
+    #: that ends deeper than this (and than its start) is retried with the pairs it ran
+    #: into.
     polish_iters: int = 100
     polish_below: float = 10.0
     polish_penetration: float = PENETRATION_TOL

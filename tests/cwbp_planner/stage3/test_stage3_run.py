@@ -15,8 +15,8 @@ from cwbp_planner.stage3.solve import PassStats, _run
 
 class FakeSolver:
     """Stands in for `mim_solvers.SolverCSQP`: ``steps[i]`` iterations accepted by the
-    i-th ``solve`` call (0 = the line search rejected the first step); the cost falls by
-    ``1 / (call + 1)`` per call, the gaps stay above the early-stop threshold."""
+    i-th ``solve`` call (0 = the line search rejected the first step); the gaps stay
+    above the early-stop threshold, so only the budget and the time cap end `_run`."""
 
     def __init__(self, steps: list[int]):
         self.steps, self.calls = steps, 0
@@ -29,7 +29,6 @@ class FakeSolver:
         accepted = self.steps[min(self.calls, len(self.steps) - 1)]
         self.calls += 1
         self.iter = min(accepted, n)
-        self.cost -= self.iter / self.calls
         return False
 
 
