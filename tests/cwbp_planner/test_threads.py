@@ -67,7 +67,7 @@ spec.loader.exec_module(fg)
 from cwbp_planner.stage3 import RobotContext
 from cwbp_planner.stage3.solve import build_shooting_problem
 ctx = RobotContext.build()
-problem = fg._two_phase_problem(ctx, ik_collisions=False)
+problem = fg.problem(ctx, ik_collisions=False)
 ts = problem.knot_times(fg.CFG.dt)
 before = build_shooting_problem(ctx, fg.CFG, problem, ts).nthreads
 pass2 = build_shooting_problem(ctx, fg.CFG, problem, ts, [ctx.self_pairs[:1]] * len(ts))
@@ -83,7 +83,7 @@ def test_pass_one_problems_run_the_configured_threads_until_a_python_residual(th
     data of a model holding a Python-derived residual (pass 2's collision residual),
     crocoddyl runs every later problem of the process on one thread."""
     pytest.importorskip("crocoddyl")
-    path = Path(__file__).parent / "stage3" / "test_stage3_flat_ground.py"
+    path = Path(__file__).parent / "stage3" / "flat_ground.py"
     out = subprocess.run(
         [sys.executable, "-c", _PROBE.format(path=str(path))],
         env={**os.environ, THREADS_ENV: str(threads)},

@@ -14,91 +14,16 @@ pytest.importorskip("mim_solvers")
 
 from cwbp_gym.robot import g1  # noqa: E402
 from cwbp_planner.feasibility import CONE_TOL, check_plan  # noqa: E402
-from cwbp_planner.initialisation import schedule_reference  # noqa: E402
-from cwbp_planner.pipeline import ik_collisions as ik_collisions_of  # noqa: E402
 from cwbp_planner.stage3 import (  # noqa: E402
-    RobotContext,
-    Stage3Config,
-    Stage3Phase,
-    Stage3Problem,
-    SurfaceContact,
     solve_stage3,
 )
 from cwbp_planner.stage3.collision_residual import ResidualModelCollisionDistances  # noqa: E402
 
-SWING = 1.0  # [s] per phase
-LIFT = 0.08  # [m] swing-foot height
-
-
-@pytest.fixture(scope="module")
-def ctx():
-    return RobotContext.build()
-
-
-def _two_phase_problem(
-    ctx, *, palm_shift: float = 0.0, ik_collisions: bool = True
-) -> Stage3Problem:
-    """Double support (CoM moves over the left foot), then single support while the
-    right foot and knee lift by ``LIFT``. ``palm_shift`` [m] drags both palm guides towards
-    +y (into the torso for the right palm: a case built to collide); ``ik_collisions``
-    keeps the IK reference free of self-collisions (as the pipeline does)."""
-    m = ctx.model
-    data = m.createData()
-    q0 = pin.neutral(m)
-    q0[7:] = g1.standing_joint_positions()
-    pin.framesForwardKinematics(m, data, q0)
-    q0[2] -= min(data.oMf[m.getFrameId(f)].translation[2] for f in g1.FOOT_FRAMES)
-    pin.framesForwardKinematics(m, data, q0)
-    p0 = {f: data.oMf[m.getFrameId(f)].translation.copy() for f in g1.PLANNING_FRAMES}
-    eye = np.eye(3)
-
-    def on_floor(frame: str) -> SurfaceContact:
-        return SurfaceContact(frame=frame, position=p0[frame], rotation=eye, mu=0.7)
-
-    def guide(t: float) -> dict[str, np.ndarray]:
-        ref = {f: p.copy() for f, p in p0.items()}
-        shift = 0.5 - 0.5 * np.cos(np.pi * min(t / SWING, 1.0))
-        ref["torso"][1] += shift * (p0["left_foot"][1] - 0.01)
-        for palm in g1.PALM_FRAMES:
-            ref[palm][1] += shift * palm_shift
-        if t > SWING:
-            bump = LIFT * np.sin(np.pi * min((t - SWING) / SWING, 1.0))
-            ref["right_foot"][2] += bump
-            ref["right_knee"][2] += bump
-        return ref
-
-    tracked = ("torso", "right_foot", "right_knee") + (g1.PALM_FRAMES if palm_shift else ())
-    problem = Stage3Problem(
-        phases=(
-            Stage3Phase(duration=SWING, contacts=(on_floor("left_foot"), on_floor("right_foot"))),
-            Stage3Phase(duration=SWING, contacts=(on_floor("left_foot"),)),
-        ),
-        x0=np.concatenate([q0, np.zeros(m.nv)]),
-        frame_reference=guide,
-        state_reference=lambda t: np.concatenate([q0, np.zeros(m.nv)]),
-        tracked_frames=tracked,
-    )
-    collisions = ik_collisions_of(ctx, Stage3Config(), problem.phases) if ik_collisions else None
-    reference, _, _ = schedule_reference(m, q0, problem.phases, guide, collisions=collisions)
-    return dataclasses.replace(problem, state_reference=reference)
-
-
-# Tight QPs and enough SQP iterations to converge on this small problem (the defaults
-# trade QP accuracy for speed on long plans).
-CFG = Stage3Config(
-    self_collision=False,
-    environment_collision=False,
-    max_qp_iters=200,
-    eps_abs=1e-4,
-    max_iter_pass1=60,
-    max_iter_pass2=40,
-)
-
 
 @pytest.mark.parametrize("friction", ["hard", "barrier"])
-def test_two_phase_plan_passes_independent_feasibility_check(ctx, friction):
-    problem = _two_phase_problem(ctx)
-    cfg = dataclasses.replace(CFG, friction=friction)
+def test_two_phase_plan_passes_independent_feasibility_check(ctx, friction, flat):
+    problem = flat.problem(ctx)
+    cfg = dataclasses.replace(flat.CFG, friction=friction)
     result = solve_stage3(problem, cfg, ctx)
     assert result.passes["pass1"].converged
     report = check_plan(
@@ -110,14 +35,14 @@ def test_two_phase_plan_passes_independent_feasibility_check(ctx, friction):
     for frame, wrench in report.forces.items():
         np.testing.assert_allclose(wrench, result.forces[frame], atol=1e-2)
     # Physics: the right foot carries nothing once lifted, and rises to the guide height.
-    lifted = result.t[:-1] > SWING
+    lifted = result.t[:-1] > flat.SWING
     assert np.abs(result.forces["right_foot"][lifted]).max() == 0.0
     data = ctx.model.createData()
     heights = []
     for x in result.xs:
         pin.framesForwardKinematics(ctx.model, data, x[: ctx.model.nq])
         heights.append(data.oMf[ctx.model.getFrameId("right_foot")].translation[2])
-    assert max(heights) == pytest.approx(LIFT, abs=0.02)
+    assert max(heights) == pytest.approx(flat.LIFT, abs=0.02)
     # Weight is carried: mean vertical force over double support equals m g within 5 %.
     ds = ~lifted
     fz = result.forces["left_foot"][ds, 2] + result.forces["right_foot"][ds, 2]
@@ -154,10 +79,10 @@ def test_collision_residual_jacobian_matches_finite_differences(ctx):
         np.testing.assert_allclose(jac, fd, atol=1e-6)
 
 
-def test_pass_two_reduces_penetration_of_pass_one(ctx):
+def test_pass_two_reduces_penetration_of_pass_one(ctx, flat):
     # Right palm guide into the torso, and a reference that follows it there.
-    problem = _two_phase_problem(ctx, palm_shift=0.11, ik_collisions=False)
-    cfg1 = dataclasses.replace(CFG, friction="hard")
+    problem = flat.problem(ctx, palm_shift=0.11, ik_collisions=False)
+    cfg1 = dataclasses.replace(flat.CFG, friction="hard")
     pass1 = solve_stage3(problem, cfg1, ctx)
     before = check_plan(
         ctx, problem, pass1.t, pass1.xs, pass1.us, kd=cfg1.contact_gains[1], dt=cfg1.dt
@@ -170,12 +95,12 @@ def test_pass_two_reduces_penetration_of_pass_one(ctx):
     assert after.max_penetration < 0.8 * before.max_penetration
 
 
-def test_polish_makes_a_stopped_early_plan_feasible(ctx):
+def test_polish_makes_a_stopped_early_plan_feasible(ctx, flat):
     from cwbp_planner.pipeline import _check, _violation
     from cwbp_planner.stage3.solve import polish_stage3
 
-    problem = _two_phase_problem(ctx)
-    cfg = dataclasses.replace(CFG, max_iter_pass1=6, max_qp_iters=50, eps_abs=1e-3)
+    problem = flat.problem(ctx)
+    cfg = dataclasses.replace(flat.CFG, max_iter_pass1=6, max_qp_iters=50, eps_abs=1e-3)
     early = solve_stage3(problem, cfg, ctx)
     before = _check(ctx, problem, early, cfg)
     assert not before.feasible and before.dynamics_defect > 1e-2  # stopped far from converged
@@ -209,7 +134,7 @@ def test_one_pair_collision_residual_fills_its_jacobian(ctx):
     np.testing.assert_allclose(rows[0][0], rows[1][0], atol=1e-12)
 
 
-def test_active_set_round_adds_the_pairs_pass_two_missed(ctx):
+def test_active_set_round_adds_the_pairs_pass_two_missed(ctx, flat):
     """A pass 2 that left a colliding pair unconstrained (here: none constrained, the
     palm in the torso) is solved again from pass 1 with the pairs near its plan."""
     from cwbp_planner.stage3.solve import (
@@ -219,8 +144,8 @@ def test_active_set_round_adds_the_pairs_pass_two_missed(ctx):
         active_collision_pairs,
     )
 
-    problem = _two_phase_problem(ctx, palm_shift=0.11, ik_collisions=False)
-    cfg = dataclasses.replace(CFG, friction="hard", self_collision=True, max_iter_pass2=40)
+    problem = flat.problem(ctx, palm_shift=0.11, ik_collisions=False)
+    cfg = dataclasses.replace(flat.CFG, friction="hard", self_collision=True, max_iter_pass2=40)
     cfg2 = _pass2_config(cfg)
     pass1 = solve_stage3(problem, dataclasses.replace(cfg, self_collision=False), ctx)
     before = check_plan(
@@ -246,14 +171,14 @@ def test_active_set_round_adds_the_pairs_pass_two_missed(ctx):
     assert again is None
 
 
-def test_pass_one_replaces_a_gappy_pass_two_only_when_it_collides(ctx):
+def test_pass_one_replaces_a_gappy_pass_two_only_when_it_collides(ctx, flat):
     """A pass 2 left far from consistent falls back to pass 1 unless it is collision-free
     (the polish closes gaps, not penetrations); a consistent one is always kept."""
     from cwbp_planner.stage3.solve import PassStats, _falls_back_to_pass1
 
-    cfg = dataclasses.replace(CFG, friction="hard", self_collision=True)
-    colliding = _two_phase_problem(ctx, palm_shift=0.11, ik_collisions=False)
-    free = _two_phase_problem(ctx)
+    cfg = dataclasses.replace(flat.CFG, friction="hard", self_collision=True)
+    colliding = flat.problem(ctx, palm_shift=0.11, ik_collisions=False)
+    free = flat.problem(ctx)
     off = dataclasses.replace(cfg, self_collision=False)
     for problem, collides in ((colliding, True), (free, False)):
         plan = solve_stage3(problem, off, ctx)

@@ -1,0 +1,76 @@
+"""The flat-ground two-phase Stage-3 problem shared by the Stage-3 tests (loaded by the
+``flat`` fixture of this folder's conftest): double support while the CoM moves over the
+left foot, then single support while the right foot and knee lift."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pinocchio as pin
+
+from cwbp_gym.robot import g1
+from cwbp_planner.initialisation import schedule_reference
+from cwbp_planner.pipeline import ik_collisions as ik_collisions_of
+from cwbp_planner.stage3 import Stage3Config, Stage3Phase, Stage3Problem, SurfaceContact
+
+SWING = 1.0  # [s] per phase
+LIFT = 0.08  # [m] swing-foot height
+
+
+def problem(ctx, *, palm_shift: float = 0.0, ik_collisions: bool = True) -> Stage3Problem:
+    """Double support (CoM moves over the left foot), then single support while the
+    right foot and knee lift by ``LIFT``. ``palm_shift`` [m] drags both palm guides towards
+    +y (into the torso for the right palm: a case built to collide); ``ik_collisions``
+    keeps the IK reference free of self-collisions (as the pipeline does)."""
+    m = ctx.model
+    data = m.createData()
+    q0 = pin.neutral(m)
+    q0[7:] = g1.standing_joint_positions()
+    pin.framesForwardKinematics(m, data, q0)
+    q0[2] -= min(data.oMf[m.getFrameId(f)].translation[2] for f in g1.FOOT_FRAMES)
+    pin.framesForwardKinematics(m, data, q0)
+    p0 = {f: data.oMf[m.getFrameId(f)].translation.copy() for f in g1.PLANNING_FRAMES}
+    eye = np.eye(3)
+
+    def on_floor(frame: str) -> SurfaceContact:
+        return SurfaceContact(frame=frame, position=p0[frame], rotation=eye, mu=0.7)
+
+    def guide(t: float) -> dict[str, np.ndarray]:
+        ref = {f: p.copy() for f, p in p0.items()}
+        shift = 0.5 - 0.5 * np.cos(np.pi * min(t / SWING, 1.0))
+        ref["torso"][1] += shift * (p0["left_foot"][1] - 0.01)
+        for palm in g1.PALM_FRAMES:
+            ref[palm][1] += shift * palm_shift
+        if t > SWING:
+            bump = LIFT * np.sin(np.pi * min((t - SWING) / SWING, 1.0))
+            ref["right_foot"][2] += bump
+            ref["right_knee"][2] += bump
+        return ref
+
+    tracked = ("torso", "right_foot", "right_knee") + (g1.PALM_FRAMES if palm_shift else ())
+    problem = Stage3Problem(
+        phases=(
+            Stage3Phase(duration=SWING, contacts=(on_floor("left_foot"), on_floor("right_foot"))),
+            Stage3Phase(duration=SWING, contacts=(on_floor("left_foot"),)),
+        ),
+        x0=np.concatenate([q0, np.zeros(m.nv)]),
+        frame_reference=guide,
+        state_reference=lambda t: np.concatenate([q0, np.zeros(m.nv)]),
+        tracked_frames=tracked,
+    )
+    collisions = ik_collisions_of(ctx, Stage3Config(), problem.phases) if ik_collisions else None
+    reference, _, _ = schedule_reference(m, q0, problem.phases, guide, collisions=collisions)
+    return dataclasses.replace(problem, state_reference=reference)
+
+
+# Tight QPs and enough SQP iterations to converge on this small problem (the defaults
+# trade QP accuracy for speed on long plans).
+CFG = Stage3Config(
+    self_collision=False,
+    environment_collision=False,
+    max_qp_iters=200,
+    eps_abs=1e-4,
+    max_iter_pass1=60,
+    max_iter_pass2=40,
+)
