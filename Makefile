@@ -20,7 +20,7 @@ $(STAMP): pyproject.toml
 
 run: $(STAMP)
 	$(PY) -m cwbp_gym.demo --out out/g1_standing.png
-	$(PY) -m cwbp_planner.main_job --out out/main
+	$(PY) -m cwbp_main --out out/main
 
 test: $(STAMP)
 	$(PY) -m pytest -q

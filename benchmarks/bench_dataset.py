@@ -16,11 +16,11 @@ import tempfile
 import time
 from pathlib import Path
 
-from cwbp_gym.dataset import DatasetMeta, load_dataset, write_dataset
+from cwbp_gym.dataset import DatasetMeta, load_dataset, sha256_file, write_dataset
 from cwbp_gym.dataset.synthetic import synthetic_layout, synthetic_plan
-from cwbp_planner.build import build_dataset, build_meta
-from cwbp_planner.executors import ProcessExecutor
-from cwbp_planner.jobs import Target, describe_job_module, expand_jobs
+from cwbp_planner.build.driver import build_dataset, build_meta
+from cwbp_planner.build.executors import ProcessExecutor
+from cwbp_planner.build.jobs import Target, describe_job_module, expand_jobs
 
 ROOT = Path(__file__).resolve().parents[1]
 FAKE_JOB = f"{ROOT / 'tests' / 'cwbp_planner' / 'build_fake_job.py'}:run_job"
@@ -54,11 +54,13 @@ def bench_load(folder: Path, n_plans: int) -> list[tuple[str, str]]:
     t0 = time.perf_counter()
     write_dataset(path, meta, plans)
     t_write = time.perf_counter() - t0
-    t_load = min(_timed(lambda: load_dataset(path, feasible=None)) for _ in range(3))
-    t_verified = min(
-        _timed(lambda: load_dataset(path, feasible=None, verify=True)) for _ in range(3)
+    # Loads skip the sha256, which a process computes once per file (cached): timed apart.
+    t_load = min(_timed(lambda: load_dataset(path, feasible=None, verify=False)) for _ in range(3))
+    t_hash = min(_timed(lambda: sha256_file(path)) for _ in range(3))
+    t_one = min(
+        _timed(lambda: load_dataset(path, testbed="Hole", feasible=None, verify=False))
+        for _ in range(3)
     )
-    t_one = min(_timed(lambda: load_dataset(path, testbed="Hole", feasible=None)) for _ in range(3))
     ds = load_dataset(path, feasible=None)
     t0 = time.perf_counter()
     for _ in range(1000):
@@ -68,7 +70,7 @@ def bench_load(folder: Path, n_plans: int) -> list[tuple[str, str]]:
     return [
         (f"write {n_plans} plans", f"{t_write:.2f} s"),
         (f"load all {n_plans} plans into memory", f"{t_load:.3f} s"),
-        ("  same, with sha256 verification", f"{t_verified:.3f} s"),
+        ("  sha256 verification (once per process and file)", f"{t_hash:.3f} s"),
         (f"  one testbed ({n_plans // 3 + 1} plans)", f"{t_one:.3f} s"),
         ("closest_plan query", f"{t_closest * 1e6:.0f} us"),
         ("file size", f"{size / 1e6:.1f} MB"),

@@ -20,7 +20,7 @@ import numpy as np
 
 from cwbp_gym.errors import PlanInfeasible
 from cwbp_gym.registry import list_sequences, load_sequence, load_testbed
-from cwbp_planner.guides import GuideConfig, check_guide, plan_guide
+from cwbp_planner.guides.solve import GuideConfig, check_guide, plan_guide
 
 #: Paper §V, Stage 2 alone: mean (std) [s] per testbed (i7-14650HX).
 PAPER_STAGE2 = {"TiltedStairs": "70 (59)", "Hole": "78 (9)", "ObstructedHole": "128 (61)"}

@@ -29,15 +29,12 @@ def _problem(sequence: str):
     import numpy as np
 
     from cwbp_gym.registry import load_sequence, load_testbed
-    from cwbp_planner.pipeline import (
-        _stage3_problem,
-        build_guide,
-        environment_obstacles,
-        pipeline_config,
-        stage3_phases,
-    )
-    from cwbp_planner.schedule import start_pose
+    from cwbp_planner.guides.schedule import start_pose
+    from cwbp_planner.pipeline import pipeline_config
+    from cwbp_planner.pipeline.baselines import build_guide
+    from cwbp_planner.pipeline.plan import stage3_problem
     from cwbp_planner.stage3 import RobotContext
+    from cwbp_planner.stage3.testbed import environment_obstacles, stage3_phases
 
     seq = load_sequence(sequence)
     tb = load_testbed(seq.testbed)
@@ -48,14 +45,14 @@ def _problem(sequence: str):
     phases = stage3_phases(tb, seq, np.zeros(3))
     obstacles = environment_obstacles(tb)
     ctx = RobotContext.build(obstacles)
-    return _stage3_problem(ctx, cfg.stage3, q0, phases, guide, obstacles), cfg.stage3, ctx
+    return stage3_problem(ctx, cfg.stage3, q0, phases, guide, obstacles), cfg.stage3, ctx
 
 
 def _seed(sequence: str, path: Path) -> None:
     """Pickle the seed (xs, us) of ``sequence``'s pass-1 problem to ``path``."""
     import numpy as np
 
-    from cwbp_planner.stage3 import solve as S
+    from cwbp_planner.stage3 import csqp as S
 
     problem, s3, ctx = _problem(sequence)
     ts = problem.knot_times(s3.dt)
@@ -67,12 +64,12 @@ def _seed(sequence: str, path: Path) -> None:
 
 def _child(sequence: str, seed: str, threads: int, iters: int, barrier, queue) -> None:
     os.environ["CWBP_SOLVER_THREADS"] = str(threads)
-    from cwbp_planner.stage3 import solve as S
+    from cwbp_planner.stage3 import csqp as S
 
     problem, s3, ctx = _problem(sequence)
     xs, us = pickle.loads(Path(seed).read_bytes())
     shooting = S.build_shooting_problem(ctx, s3, problem, problem.knot_times(s3.dt))
-    solver = S._solver(shooting, s3)
+    solver = S.make_solver(shooting, s3)
     barrier.wait()
     t0 = time.perf_counter()
     solver.solve(xs, us, iters, False)

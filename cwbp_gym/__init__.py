@@ -14,6 +14,7 @@ _os.environ.setdefault("MUJOCO_GL", "egl")
 from cwbp_gym.errors import (
     CwbpError,
     DatasetError,
+    IncompatibleDatasets,
     MissingDependencyError,
     PlanInfeasible,
     RegistryError,
@@ -25,6 +26,7 @@ __version__ = "0.1.0"
 __all__ = [
     "CwbpError",
     "DatasetError",
+    "IncompatibleDatasets",
     "MissingDependencyError",
     "PlanInfeasible",
     "RegistryError",

@@ -1,22 +1,35 @@
-"""``cwbp-gym``: the gym package's command line.
+"""``cwbp-gym``: the gym package's command line (``python -m cwbp_gym.cli`` works too).
 
-Each subcommand is registered by one small ``_add_<name>(subparsers)`` function listed in
-`SUBCOMMANDS`; it sets ``func`` (called with the parsed arguments, returning an exit code).
-Add a subcommand by writing such a function and appending it to `SUBCOMMANDS`.
+Subcommands are declared with `cwbp_gym.clikit` and only parse arguments and call the
+library: `cwbp_gym.scenes`, `cwbp_gym.replay`, `cwbp_gym.evaluate`. Heavy imports happen
+when a subcommand runs.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
+from pathlib import Path
 
+from cwbp_gym.clikit import CommandLine
 from cwbp_gym.errors import CwbpError
 
-Registrar = Callable[[argparse._SubParsersAction], None]
+__all__ = ["CLI", "build_parser", "main"]
+
+CLI = CommandLine(
+    "cwbp-gym", "Confined-space G1 testbeds, reference-plan datasets and tracking envs."
+)
 
 
-def _run_testbeds(args: argparse.Namespace) -> int:
+@CLI.command(
+    "testbeds",
+    help="list the testbeds, their confinement ratio C_r and their contact sequences",
+    description="Table of the registry's testbeds: C_r = E_ca / A_ca computed from the "
+    "geometry and the robot model (cwbp_gym.confinement), the paper's value, and the "
+    "contact sequences defined on each.",
+)
+def _testbeds(args: argparse.Namespace) -> int:
     from cwbp_gym.confinement import confinement
     from cwbp_gym.registry import list_sequences, list_testbeds, load_sequence, load_testbed
 
@@ -37,18 +50,23 @@ def _run_testbeds(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_testbeds(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "testbeds",
-        help="list the testbeds, their confinement ratio C_r and their contact sequences",
-        description="Table of the registry's testbeds: C_r = E_ca / A_ca computed from the "
-        "geometry and the robot model (cwbp_gym.confinement), the paper's value, and the "
-        "contact sequences defined on each.",
-    )
-    p.set_defaults(func=_run_testbeds)
+def _render_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("name", help="testbed name (see `cwbp-gym testbeds`)")
+    p.add_argument("--out", required=True, help="PNG file to write")
+    p.add_argument("--sequence", default=None, help="contact sequence to draw (of this testbed)")
+    p.add_argument("--width", type=int, default=960, help="image width [px] (default 960)")
+    p.add_argument("--height", type=int, default=720, help="image height [px] (default 720)")
 
 
-def _run_render(args: argparse.Namespace) -> int:
+@CLI.command(
+    "render-testbed",
+    help="render a testbed with the G1 at its nominal start to a PNG",
+    description="Offscreen MuJoCo picture of a testbed (set MUJOCO_GL=egl or osmesa on "
+    "machines without a display). With --sequence, each phase's contact targets and "
+    "goals are drawn as ghost markers.",
+    arguments=_render_arguments,
+)
+def _render_testbed(args: argparse.Namespace) -> int:
     from cwbp_gym.scenes import render_testbed
 
     path = render_testbed(
@@ -58,47 +76,139 @@ def _run_render(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_render_testbed(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "render-testbed",
-        help="render a testbed with the G1 at its nominal start to a PNG",
-        description="Offscreen MuJoCo picture of a testbed (set MUJOCO_GL=egl or osmesa on "
-        "machines without a display). With --sequence, each phase's contact targets and "
-        "goals are drawn as ghost markers.",
+@CLI.command(
+    "list",
+    help="list the G1ConfinedTrack env ids, testbeds and sequences",
+    description="The registered env ids, their testbed and contact "
+    "sequences, and where the default dataset is.",
+)
+def _list(args: argparse.Namespace) -> int:
+    from cwbp_gym.dataset import resolve_dataset
+    from cwbp_gym.envs.registration import DEFAULT_DATASET, ENV_IDS
+    from cwbp_gym.registry import list_sequences
+
+    try:
+        where = str(resolve_dataset(DEFAULT_DATASET).path)
+    except CwbpError:
+        where = "not available: pass dataset=PATH (see cwbp-planner build-dataset)"
+    print(f"default dataset {DEFAULT_DATASET}: {where}")
+    for env_id, testbed in ENV_IDS.items():
+        print(f"{env_id:36s} testbed {testbed:15s} sequences {', '.join(list_sequences(testbed))}")
+    return 0
+
+
+def _replay_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--env", required=True, help="env id, e.g. G1ConfinedTrack-Hole-v0")
+    p.add_argument("--plan", default="0", help="plan index in the env's plans, or a job id")
+    p.add_argument("--dataset", default=None, help="dataset path or name (default: shipped)")
+    p.add_argument("--out", type=Path, default=Path("plan.mp4"), help="video file (plan.mp4)")
+    p.add_argument(
+        "--plot", type=Path, default=None, help="tracking-error PNG (default: OUT_tracking.png)"
     )
-    p.add_argument("name", help="testbed name (see `cwbp-gym testbeds`)")
-    p.add_argument("--out", required=True, help="PNG file to write")
-    p.add_argument("--sequence", default=None, help="contact sequence to draw (of this testbed)")
-    p.add_argument("--width", type=int, default=960, help="image width [px] (default 960)")
-    p.add_argument("--height", type=int, default=720, help="image height [px] (default 720)")
-    p.set_defaults(func=_run_render)
+    p.add_argument("--steps", type=int, default=None, help="stop after this many steps")
+    p.add_argument("--width", type=int, default=640, help="frame width [px] (640)")
+    p.add_argument("--height", type=int, default=480, help="frame height [px] (480)")
 
 
-#: Subcommand registrars, in the order `--help` lists them.
-SUBCOMMANDS: list[Registrar] = [_add_testbeds, _add_render_testbed]
-SUBCOMMANDS.append(__import__("cwbp_gym.cli_envs", fromlist=["register"]).register)
-SUBCOMMANDS.append(__import__("cwbp_gym.cli_evaluate", fromlist=["register"]).register)
+@CLI.command(
+    "replay",
+    help="play a plan in an env with zero residual: video and tracking plot",
+    description="Reset the env at the start of plan K (no domain randomisation), step "
+    "with a zero residual until the plan ends or the robot falls, render the tracking "
+    "camera to a video (MP4; a GIF when imageio has no ffmpeg) and plot the tracking "
+    "errors. With the G1's tracking PD gains alone the robot does not stay up for long: "
+    "the residual policy is what balances it.",
+    arguments=_replay_arguments,
+)
+def _replay(args: argparse.Namespace) -> int:
+    from cwbp_gym.replay import replay
+
+    plan = int(args.plan) if args.plan.isdigit() else args.plan
+    video, plot = replay(
+        args.env,
+        plan=plan,
+        dataset=args.dataset,
+        out=args.out,
+        plot=args.plot,
+        steps=args.steps,
+        width=args.width,
+        height=args.height,
+    )
+    if video.suffix != args.out.suffix:
+        print(
+            f"no ffmpeg for imageio (pip install imageio-ffmpeg): wrote a GIF instead of "
+            f"{args.out.name}"
+        )
+    print(f"video: {video}\ntracking-error plot: {plot}")
+    return 0
+
+
+def _on_off(value: str) -> bool:
+    if value not in ("on", "off"):
+        raise argparse.ArgumentTypeError(f"expected 'on' or 'off', got {value!r}")
+    return value == "on"
+
+
+def _evaluate_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--env", required=True, help="env id, e.g. G1ConfinedTrack-Hole-v0")
+    p.add_argument(
+        "--policy", default="zero", help="'zero' (plan replay under PD), an SB3 .zip or rsl-rl .pt"
+    )
+    p.add_argument("--episodes", type=int, default=10, help="episodes to run (10)")
+    p.add_argument("--dr", type=_on_off, default=True, help="Table I randomisation: on|off (on)")
+    p.add_argument(
+        "--pushes", type=_on_off, default=None, help="base and hand pushes: on|off (as --dr)"
+    )
+    p.add_argument("--dataset", default=None, help="dataset path or name (default: shipped)")
+    p.add_argument("--sequence", default=None, help="only the plans of this contact sequence")
+    p.add_argument("--out", type=Path, default=None, help="folder for report.json and videos")
+    p.add_argument("--videos", type=int, default=0, help="record the first N episodes (0)")
+    p.add_argument("--seed", type=int, default=0, help="episode i is reset with seed+i (0)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+@CLI.command(
+    "evaluate",
+    help="traversal success, tracking errors and falls of a policy (or zero residual)",
+    description="Run a residual policy from step 0 of the env's plans and report the "
+    "traversal success rate (the plan's last step reached in its final phase with no "
+    "termination, final base error <= 0.15 m and mean hand/knee/foot error <= 0.10 m), "
+    "mean tracking errors, falls, a JSON report and optional videos (GIF without "
+    "imageio-ffmpeg). See cwbp_gym.evaluate.",
+    arguments=_evaluate_arguments,
+)
+def _evaluate(args: argparse.Namespace) -> int:
+    from cwbp_gym.evaluate import evaluate
+
+    report = evaluate(
+        args.env, args.policy, episodes=args.episodes, dr=args.dr, pushes=args.pushes,
+        dataset=args.dataset, sequence=args.sequence, out_dir=args.out, videos=args.videos,
+        seed=args.seed, progress=not args.quiet,
+    )  # fmt: skip
+    e = report["mean_tracking_error"]
+    print(
+        f"{args.env} policy {report['policy']}: traversal {report['successes']}/"
+        f"{report['episodes']} ({100 * report['traversal_rate']:.0f} %), falls {report['falls']}, "
+        f"ends {report['ends']}\nmean tracking error: base {e['base_position']:.3f} m, CoM "
+        f"{e['com']:.3f} m, joints {e['joint_rms']:.3f} rad (RMS), frames {e['frames']:.3f} m"
+    )
+    if any(v.endswith(".gif") for v in report["videos"]):
+        print("videos written as GIF (no imageio-ffmpeg; pip install imageio-ffmpeg for MP4)")
+    for v in report["videos"]:
+        print(f"video: {v}")
+    if "report_path" in report:
+        print(f"report: {report['report_path']}")
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="cwbp-gym",
-        description="Confined-space G1 testbeds, reference-plan datasets and tracking envs.",
-    )
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for register in SUBCOMMANDS:
-        register(sub)
-    return parser
+    """The ``cwbp-gym`` argument parser."""
+    return CLI.build_parser()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``cwbp-gym``; returns the exit code (2 on a `CwbpError`)."""
-    args = build_parser().parse_args(argv)
-    try:
-        return int(args.func(args))
-    except CwbpError as exc:
-        print(f"cwbp-gym {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+    return CLI.main(argv)
 
 
 if __name__ == "__main__":

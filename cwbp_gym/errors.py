@@ -5,6 +5,7 @@ from __future__ import annotations
 __all__ = [
     "CwbpError",
     "DatasetError",
+    "IncompatibleDatasets",
     "MissingDependencyError",
     "PlanInfeasible",
     "RegistryError",
@@ -22,6 +23,11 @@ class RegistryError(CwbpError):
 
 class DatasetError(CwbpError):
     """A dataset file is missing, truncated, corrupt, of the wrong schema or fails its checksum."""
+
+
+class IncompatibleDatasets(DatasetError):
+    """Dataset files (or a file and a new build) cannot share one file: different robot
+    models or layouts, or one testbed/sequence name defined two ways (names both sources)."""
 
 
 class RobotModelError(CwbpError):

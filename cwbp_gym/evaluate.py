@@ -202,7 +202,7 @@ def evaluate(
     from tqdm import tqdm
 
     import cwbp_gym  # noqa: F401  (registers the ids)
-    from cwbp_gym.cli_envs import write_video
+    from cwbp_gym.replay import write_video
 
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")

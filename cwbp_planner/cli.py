@@ -1,8 +1,9 @@
-"""``cwbp-planner``: build, check, describe and merge reference-plan datasets.
+"""``cwbp-planner``: build, check, describe and merge reference-plan datasets; plan guides;
+run the Table I benchmark.
 
-Each subcommand is registered by a small function decorated with `@command`, which adds
-its parser and sets ``run``; heavy imports happen inside ``run`` only. Add a subcommand
-(e.g. ``guide``, ``benchmark``) by writing one more registrar.
+Subcommands are declared with `cwbp_gym.clikit` (a run function, and a function adding its
+arguments) and only parse arguments and call the planner; heavy imports happen inside the
+run functions.
 """
 
 from __future__ import annotations
@@ -10,37 +11,26 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
+from cwbp_gym.clikit import CommandLine
 from cwbp_gym.errors import CwbpError
 
-__all__ = ["build_parser", "command", "main"]
+__all__ = ["CLI", "build_parser", "main"]
 
-Registrar = Callable[[argparse._SubParsersAction], None]
-_REGISTRARS: list[Registrar] = []
-
-
-def command(fn: Registrar) -> Registrar:
-    """Register a function that adds one subcommand to the CLI."""
-    _REGISTRARS.append(fn)
-    return fn
+CLI = CommandLine(
+    "cwbp-planner", "Whole-body plans for the G1 in confined spaces.", catch_interrupt=True
+)
 
 
 def _csv(text: str) -> list[str]:
     return [t.strip() for t in text.split(",") if t.strip()]
 
 
-@command
-def _build_dataset(sub: argparse._SubParsersAction) -> None:
-    from cwbp_planner.jobs import DEFAULT_JOB_FN
+def _build_dataset_arguments(p: argparse.ArgumentParser) -> None:
+    from cwbp_planner.build.jobs import DEFAULT_JOB_FN  # the --job-fn default, for --help
 
-    p = sub.add_parser(
-        "build-dataset",
-        help="plan testbed x sequence x knee style x initial positions",
-        description="Expand targets into job specs, run the planner on them in parallel and "
-        "write an HDF5 dataset. Finished plans survive crashes; --resume skips them.",
-    )
     p.add_argument(
         "--testbeds",
         type=_csv,
@@ -63,6 +53,39 @@ def _build_dataset(sub: argparse._SubParsersAction) -> None:
         help="dataset to write, e.g. datasets/cwbp-g1-v1.h5",
     )
     p.add_argument("--name", default=None, help="dataset id name-vN (default: the file's stem)")
+    _executor_arguments(p)
+    p.add_argument(
+        "--job-fn",
+        default=DEFAULT_JOB_FN,
+        metavar="MODULE:FUNC",
+        help=f"job function run_job(spec) -> Plan (default {DEFAULT_JOB_FN}); "
+        "its module must also define describe_planner()",
+    )
+    p.add_argument(
+        "--targets",
+        type=Path,
+        default=None,
+        metavar="FILE.json",
+        help="explicit targets instead of the testbed registry: a JSON list of "
+        "{testbed, sequence, knee_styles, spawn_domain, testbed_hash, sequence_hash}",
+    )
+    p.add_argument(
+        "--knee-mode",
+        choices=("product", "random"),
+        default="product",
+        help="product: every knee style at every position; random: one per position",
+    )
+    p.add_argument(
+        "--sample-seed",
+        type=int,
+        default=0,
+        help="seed of the initial-position sampling (default 0)",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _executor_arguments(p: argparse.ArgumentParser) -> None:
+    """build-dataset's options of how jobs run: workers, executor, resume, timeouts."""
     p.add_argument(
         "--workers",
         type=int,
@@ -105,41 +128,19 @@ def _build_dataset(sub: argparse._SubParsersAction) -> None:
         metavar="K",
         help="resubmissions of a job whose worker crashed or hung (default 2)",
     )
-    p.add_argument(
-        "--job-fn",
-        default=DEFAULT_JOB_FN,
-        metavar="MODULE:FUNC",
-        help=f"job function run_job(spec) -> Plan (default {DEFAULT_JOB_FN}); "
-        "its module must also define describe_planner()",
-    )
-    p.add_argument(
-        "--targets",
-        type=Path,
-        default=None,
-        metavar="FILE.json",
-        help="explicit targets instead of the testbed registry: a JSON list of "
-        "{testbed, sequence, knee_styles, spawn_domain, testbed_hash, sequence_hash}",
-    )
-    p.add_argument(
-        "--knee-mode",
-        choices=("product", "random"),
-        default="product",
-        help="product: every knee style at every position; random: one per position",
-    )
-    p.add_argument(
-        "--sample-seed",
-        type=int,
-        default=0,
-        help="seed of the initial-position sampling (default 0)",
-    )
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(run=_run_build_dataset)
 
 
-def _run_build_dataset(a: argparse.Namespace) -> int:
-    from cwbp_planner.build import build_dataset, build_meta, dataset_name_for
-    from cwbp_planner.executors import make_executor
-    from cwbp_planner.jobs import describe_job_module, expand_jobs, resolve_targets
+@CLI.command(
+    "build-dataset",
+    help="plan testbed x sequence x knee style x initial positions",
+    description="Expand targets into job specs, run the planner on them in parallel and "
+    "write an HDF5 dataset. Finished plans survive crashes; --resume skips them.",
+    arguments=_build_dataset_arguments,
+)
+def _build_dataset(a: argparse.Namespace) -> int:
+    from cwbp_planner.build.driver import build_dataset, build_meta, dataset_name_for
+    from cwbp_planner.build.executors import make_executor
+    from cwbp_planner.build.jobs import describe_job_module, expand_jobs, resolve_targets
 
     if a.workers < 1 or a.max_retries < 0 or a.trials < 1:
         raise CwbpError("--workers and --trials must be >= 1 and --max-retries >= 0")
@@ -180,14 +181,7 @@ def _run_build_dataset(a: argparse.Namespace) -> int:
     return 0
 
 
-@command
-def _validate(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "validate",
-        help="check a dataset file thoroughly",
-        description="Schema, checksums, and feasibility metrics recomputed from "
-        "the stored arrays. Exit status 1 if any problem is found.",
-    )
+def _validate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("file", type=Path, help="dataset file to check")
     p.add_argument(
         "--dynamics-hook",
@@ -196,11 +190,17 @@ def _validate(sub: argparse._SubParsersAction) -> None:
         help="hook(plan, meta) -> max dynamics defect, using the robot model "
         "(default cwbp_planner.pipeline:dynamics_defect; skipped if absent)",
     )
-    p.set_defaults(run=_run_validate)
 
 
-def _run_validate(a: argparse.Namespace) -> int:
-    from cwbp_planner.dataset_tools import validate
+@CLI.command(
+    "validate",
+    help="check a dataset file thoroughly",
+    description="Schema, checksums, and feasibility metrics recomputed from "
+    "the stored arrays. Exit status 1 if any problem is found.",
+    arguments=_validate_arguments,
+)
+def _validate(a: argparse.Namespace) -> int:
+    from cwbp_planner.build.tools import validate
 
     r = validate(a.file, dynamics_hook=a.dynamics_hook)
     for note in r.notes:
@@ -214,34 +214,25 @@ def _run_validate(a: argparse.Namespace) -> int:
     return 0 if r.ok else 1
 
 
-@command
-def _info(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "info",
-        help="summarise a dataset per testbed and sequence",
-        description="Provenance and a table of plans, feasibility, failed jobs "
-        "and mean (std) solve time per testbed/sequence.",
-    )
+def _info_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("file", type=Path, help="dataset file to summarise")
-    p.set_defaults(run=_run_info)
 
 
-def _run_info(a: argparse.Namespace) -> int:
-    from cwbp_planner.dataset_tools import info_table
+@CLI.command(
+    "info",
+    help="summarise a dataset per testbed and sequence",
+    description="Provenance and a table of plans, feasibility, failed jobs "
+    "and mean (std) solve time per testbed/sequence.",
+    arguments=_info_arguments,
+)
+def _info(a: argparse.Namespace) -> int:
+    from cwbp_planner.build.tools import info_table
 
     print(info_table(a.file))
     return 0
 
 
-@command
-def _merge(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "merge",
-        help="combine datasets (e.g. from different teams)",
-        description="Union of the inputs; plans with the same job-spec hash are "
-        "kept once (first input wins). Inputs of different robot models are "
-        "refused.",
-    )
+def _merge_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "inputs",
         type=Path,
@@ -252,12 +243,18 @@ def _merge(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--out", type=Path, required=True, metavar="FILE", help="dataset to write")
     p.add_argument("--name", default=None, help="dataset id of the result (default: the first's)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output")
-    p.set_defaults(run=_run_merge)
 
 
-def _run_merge(a: argparse.Namespace) -> int:
-    from cwbp_gym.dataset import merge_datasets
-    from cwbp_gym.dataset.checksum import sidecar_path, verify_checksum
+@CLI.command(
+    "merge",
+    help="combine datasets (e.g. from different teams)",
+    description="Union of the inputs; plans with the same job-spec hash are "
+    "kept once (first input wins). Inputs of different robot models are "
+    "refused.",
+    arguments=_merge_arguments,
+)
+def _merge(a: argparse.Namespace) -> int:
+    from cwbp_gym.dataset import merge_datasets, sidecar_path, verify_checksum
 
     if len(a.inputs) < 2:
         raise CwbpError("merge needs at least two input files")
@@ -272,15 +269,7 @@ def _run_merge(a: argparse.Namespace) -> int:
     return 0
 
 
-@command
-def _guide(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "guide",
-        help="plan a kinematic guide (Stages 1-2) and draw it",
-        description="Stage 1 (frame paths in the free regions, reachable) and "
-        "Stage 2 (self-collision refinement) for one sequence from one base "
-        "position; writes the guide as .npz and a picture of the frame paths.",
-    )
+def _guide_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--testbed", required=True, help="testbed name, e.g. ObstructedHole")
     p.add_argument(
         "--sequence",
@@ -318,13 +307,20 @@ def _guide(sub: argparse._SubParsersAction) -> None:
         metavar="FILE.png",
         help="picture of the frame paths and control points in the testbed",
     )
-    p.set_defaults(run=_run_guide)
 
 
-def _run_guide(a: argparse.Namespace) -> int:
+@CLI.command(
+    "guide",
+    help="plan a kinematic guide (Stages 1-2) and draw it",
+    description="Stage 1 (frame paths in the free regions, reachable) and "
+    "Stage 2 (self-collision refinement) for one sequence from one base "
+    "position; writes the guide as .npz and a picture of the frame paths.",
+    arguments=_guide_arguments,
+)
+def _guide(a: argparse.Namespace) -> int:
     from cwbp_gym.registry import list_sequences, load_sequence, load_testbed
-    from cwbp_planner.guide_plot import plot_guide
     from cwbp_planner.guides import GuideConfig, check_guide, plan_guide
+    from cwbp_planner.guides.plot import plot_guide
 
     tb = load_testbed(a.testbed)
     names = list_sequences(a.testbed)
@@ -355,15 +351,7 @@ def _run_guide(a: argparse.Namespace) -> int:
     return 0
 
 
-@command
-def _benchmark(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "benchmark",
-        help="the paper's Table I on this machine (success and solve time)",
-        description="Plan every sequence of the chosen testbeds from --trials seeded spawn "
-        "positions with each pipeline configuration; write table1.md (paper layout, next to "
-        "the paper's numbers), table1.json (every trial) and fig5_margins.png.",
-    )
+def _benchmark_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--testbed", type=_csv, default=None, metavar="A,B", help="testbeds (default: all)"
     )
@@ -398,12 +386,19 @@ def _benchmark(sub: argparse._SubParsersAction) -> None:
         help="keep the trials already in OUT/table1.json and plan only the rest",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(run=_run_benchmark)
 
 
-def _run_benchmark(a: argparse.Namespace) -> int:
-    from cwbp_planner.benchmark import run_benchmark
+@CLI.command(
+    "benchmark",
+    help="the paper's Table I on this machine (success and solve time)",
+    description="Plan every sequence of the chosen testbeds from --trials seeded spawn "
+    "positions with each pipeline configuration; write table1.md (paper layout, next to "
+    "the paper's numbers), table1.json (every trial) and fig5_margins.png.",
+    arguments=_benchmark_arguments,
+)
+def _benchmark(a: argparse.Namespace) -> int:
     from cwbp_planner.pipeline import pipeline_config
+    from cwbp_planner.pipeline.benchmark import run_benchmark
 
     for c in a.configs:
         pipeline_config(c)  # fail early on an unknown name
@@ -426,25 +421,14 @@ def _run_benchmark(a: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="cwbp-planner", description="Whole-body plans for the G1 in confined spaces."
-    )
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for register in _REGISTRARS:
-        register(sub)
-    return parser
+    """The ``cwbp-planner`` argument parser."""
+    return CLI.build_parser()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        return int(args.run(args))
-    except CwbpError as exc:
-        print(f"cwbp-planner {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"cwbp-planner {args.command}: interrupted", file=sys.stderr)
-        return 130
+    """Entry point of ``cwbp-planner``; returns the exit code (2 on a `CwbpError`, 130 when
+    interrupted)."""
+    return CLI.main(argv)
 
 
 if __name__ == "__main__":

@@ -8,6 +8,10 @@ The format is documented field by field in ``docs/dataset.md``. Typical use::
     plan = ds.closest_plan([-0.9, 0.1], testbed="Hole")
     plan.q, plan.tau, plan.contact_forces["left_foot"]
 
+Every reader takes a registry name or a path, resolved once by `resolve_dataset` into the
+file and its expected sha256 (registry entry, else ``FILE.sha256`` sidecar), which is
+verified on load whenever known; ``verify=False`` opts out (`cwbp_gym.dataset.reader`).
+
 Writing (the planner's build driver does this)::
 
     with DatasetWriter("out.h5", meta) as w:
@@ -16,10 +20,11 @@ Writing (the planner's build driver does this)::
 
 from __future__ import annotations
 
-from cwbp_gym.dataset.checksum import sha256_file, verify_checksum
+from cwbp_gym.dataset.checksum import sha256_file, sidecar_path, verify_checksum
 from cwbp_gym.dataset.collection import Dataset, load_dataset
-from cwbp_gym.dataset.merge import MergeReport, merge_datasets
-from cwbp_gym.dataset.meta import SCHEMA_VERSION, DatasetMeta, RobotLayout
+from cwbp_gym.dataset.merge import MergeReport, check_compatible, merge_datasets
+from cwbp_gym.dataset.meta import NAME_PATTERN as DATASET_NAME_PATTERN
+from cwbp_gym.dataset.meta import SCHEMA_VERSION, DatasetMeta, RobotLayout, git_revision
 from cwbp_gym.dataset.plan import PLAN_KINDS, Feasibility, FrameReference, Plan, plans_equal
 from cwbp_gym.dataset.reader import (
     Migration,
@@ -30,10 +35,11 @@ from cwbp_gym.dataset.reader import (
     read_plans,
     register_migration,
 )
-from cwbp_gym.dataset.registry import resolve
+from cwbp_gym.dataset.registry import ResolvedDataset, resolve_dataset
 from cwbp_gym.dataset.writer import DatasetWriter, write_dataset
 
 __all__ = [
+    "DATASET_NAME_PATTERN",
     "PLAN_KINDS",
     "SCHEMA_VERSION",
     "Dataset",
@@ -44,7 +50,10 @@ __all__ = [
     "MergeReport",
     "Migration",
     "Plan",
+    "ResolvedDataset",
     "RobotLayout",
+    "check_compatible",
+    "git_revision",
     "iter_plans",
     "load_dataset",
     "merge_datasets",
@@ -54,8 +63,9 @@ __all__ = [
     "read_meta",
     "read_plans",
     "register_migration",
-    "resolve",
+    "resolve_dataset",
     "sha256_file",
+    "sidecar_path",
     "verify_checksum",
     "write_dataset",
 ]

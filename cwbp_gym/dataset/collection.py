@@ -13,6 +13,7 @@ from cwbp_gym.dataset.format import INDEX_DTYPE, index_row
 from cwbp_gym.dataset.meta import DatasetMeta
 from cwbp_gym.dataset.plan import Plan
 from cwbp_gym.dataset.reader import read_plans
+from cwbp_gym.dataset.registry import ResolvedDataset, resolve_dataset
 from cwbp_gym.errors import DatasetError
 
 __all__ = ["Dataset", "load_dataset"]
@@ -25,6 +26,7 @@ class Dataset:
     meta: DatasetMeta
     plans: tuple[Plan, ...]
     source: str  # the file the plans came from
+    sha256: str | None = None  # digest the file was verified against on load (None: not)
 
     def __len__(self) -> int:
         return len(self.plans)
@@ -75,7 +77,7 @@ class Dataset:
             if all(v is None or getattr(p, k) == v for k, v in want.items())
             and (feasible is None or p.feasibility.feasible == feasible)
         )
-        return Dataset(meta=self.meta, plans=kept, source=self.source)
+        return Dataset(meta=self.meta, plans=kept, source=self.source, sha256=self.sha256)
 
     def closest_plan(
         self,
@@ -100,29 +102,31 @@ class Dataset:
 
 
 def load_dataset(
-    source: str | os.PathLike[str],
+    source: str | os.PathLike[str] | ResolvedDataset,
     *,
     testbed: str | None = None,
     sequence: str | None = None,
     feasible: bool | None = True,
     plan_kind: str | None = None,
-    verify: bool = False,
+    verify: bool | None = None,
 ) -> Dataset:
     """Load plans into memory from a dataset name (``registry/datasets.toml``) or a path.
 
-    By default only feasible plans are loaded (`feasible=None` loads all). A name is
-    always checked against its published sha256; for a path, `verify=True` checks the
-    ``.sha256`` sidecar.
+    By default only feasible plans are loaded (`feasible=None` loads all). The whole file's
+    sha256 is checked whenever a digest is known: a name's published one, else the
+    ``FILE.sha256`` sidecar beside a path (``verify=True`` requires one, ``verify=False``
+    skips the check for very large files; see `cwbp_gym.dataset.reader`). A mismatch
+    raises `DatasetError` naming the file; the returned `Dataset.sha256` is the digest
+    verified, None when none was.
     """
-    from cwbp_gym.dataset.registry import resolve
-
-    path, digest = resolve(source)
+    resolved = resolve_dataset(source)
     meta, plans = read_plans(
-        path,
+        resolved,
         testbed=testbed,
         sequence=sequence,
         feasible=feasible,
         plan_kind=plan_kind,
-        verify=digest or verify,
+        verify=verify,
     )
-    return Dataset(meta=meta, plans=tuple(plans), source=str(path))
+    verified = resolved.sha256 if verify is not False else None
+    return Dataset(meta=meta, plans=tuple(plans), source=str(resolved.path), sha256=verified)

@@ -13,7 +13,7 @@ from cwbp_gym.dataset.checksum import sha256_file
 from cwbp_gym.dataset.meta import DatasetMeta
 from cwbp_gym.dataset.reader import iter_plans, read_failures, read_index, read_meta
 from cwbp_gym.dataset.writer import DatasetWriter
-from cwbp_gym.errors import DatasetError
+from cwbp_gym.errors import DatasetError, IncompatibleDatasets
 
 __all__ = ["MergeReport", "check_compatible", "merge_datasets"]
 
@@ -32,7 +32,7 @@ def _union(label: str, maps: Sequence[tuple[str, dict[str, str]]]) -> dict[str, 
     for src, m in maps:
         for k, v in m.items():
             if k in out and out[k] != v:
-                raise DatasetError(
+                raise IncompatibleDatasets(
                     f"cannot merge: {label} {k!r} has hash {out[k][:12]} in "
                     f"{owner[k]} but {v[:12]} in {src}"
                 )
@@ -41,17 +41,20 @@ def _union(label: str, maps: Sequence[tuple[str, dict[str, str]]]) -> dict[str, 
 
 
 def check_compatible(metas: Sequence[tuple[str, DatasetMeta]]) -> None:
-    """Refuse files made with different robot models or layouts (DatasetError names both)."""
+    """Refuse files made with different robot models or layouts: `IncompatibleDatasets`
+    naming both sources (labels paired with each meta)."""
     src0, m0 = metas[0]
     for src, m in metas[1:]:
         if m.robot_model_hash != m0.robot_model_hash:
-            raise DatasetError(
+            raise IncompatibleDatasets(
                 f"cannot merge: conflicting robot model hashes ({src0}: {m0.robot_model_hash}, "
                 f"{src}: {m.robot_model_hash}); plans of different robot models cannot share "
                 "a file"
             )
         if m.layout != m0.layout:
-            raise DatasetError(f"cannot merge: {src0} and {src} lay out the robot differently")
+            raise IncompatibleDatasets(
+                f"cannot merge: {src0} and {src} lay out the robot differently"
+            )
 
 
 def merge_datasets(
@@ -60,7 +63,7 @@ def merge_datasets(
     *,
     meta: DatasetMeta | None = None,
     name: str | None = None,
-    verify: bool = False,
+    verify: bool | None = None,
     overwrite: bool = False,
     record_sources: bool = True,
     extra_failures: Sequence[str] = (),
@@ -69,7 +72,10 @@ def merge_datasets(
 
     `meta` (default: the first source's, renamed to `name`) gives the result's metadata;
     testbed/sequence hashes are united (a name with two hashes is refused) and differing
-    planner configs are kept side by side under ``{"merged": [...]}``.
+    planner configs are kept side by side under ``{"merged": [...]}``. Sources are read
+    with `verify` (see `cwbp_gym.dataset.reader`: by default each source's sha256 is
+    checked whenever a digest is known). `IncompatibleDatasets` when sources cannot share
+    a file.
     """
     paths = [Path(s) for s in sources]
     if not paths and meta is None:
@@ -103,16 +109,16 @@ def merge_datasets(
     failures: dict[str, str] = {}
     with DatasetWriter(out, merged, overwrite=overwrite) as w:
         for p in paths:
-            index = read_index(p)
+            index = read_index(p, verify=verify)
             take = [j for j in index["job_id"] if j not in w.job_ids]
             dups += len(index) - len(take)
-            for plan in iter_plans(p, take):
+            for plan in iter_plans(p, take, verify=verify):
                 if plan.spec_hash in seen:
                     dups += 1
                     continue
                 seen.add(plan.spec_hash)
                 w.add(plan)
-            for rec in read_failures(p):
+            for rec in read_failures(p, verify=verify):
                 failures[rec["job_id"]] = json.dumps(rec, sort_keys=True)
         for text in extra_failures:
             failures[json.loads(text)["job_id"]] = text

@@ -1,8 +1,19 @@
 """Read-only access to dataset files: checks, migrations, plans into NumPy.
 
-Every fault of a file (missing, not HDF5, truncated, corrupt, wrong schema, incomplete,
-checksum mismatch) raises one `DatasetError` that names the file and the fault. No h5py
-handle outlives a call, so loaded objects pickle and cross process boundaries.
+Every reader takes a registry name or a path (`resolve_dataset`) and a ``verify`` flag:
+
+* ``None`` (default): check the file's sha256 whenever a digest is known (the registry
+  entry's for a name, else the ``FILE.sha256`` sidecar); a plain file without one is read
+  unchecked.
+* ``True``: the same, and a file with no known digest is refused ("no checksum sidecar").
+* ``False``: no sha256 at all, e.g. for very large files read often; HDF5's own chunk and
+  metadata checksums still apply to whatever is read.
+
+Hashing is cached per process (`checksum.verify_checksum`), so reading one file several
+times hashes it once. Every fault of a file (missing, not HDF5, truncated, corrupt, wrong
+schema, incomplete, checksum mismatch) raises one `DatasetError` that names the file and
+the fault. No h5py handle outlives a call, so loaded objects pickle and cross process
+boundaries.
 """
 
 from __future__ import annotations
@@ -28,6 +39,7 @@ from cwbp_gym.dataset.format import (
 )
 from cwbp_gym.dataset.meta import SCHEMA_VERSION, DatasetMeta
 from cwbp_gym.dataset.plan import Plan, check_plan
+from cwbp_gym.dataset.registry import ResolvedDataset, resolve_dataset
 from cwbp_gym.errors import DatasetError
 
 __all__ = [
@@ -39,6 +51,9 @@ __all__ = [
     "read_plans",
     "register_migration",
 ]
+
+#: What readers accept: a registry name, a path, or an already resolved source.
+Source = str | os.PathLike[str] | ResolvedDataset
 
 
 @dataclass(frozen=True)
@@ -92,6 +107,7 @@ def _faults(path: Path, what: str) -> Iterator[None]:
 
 @dataclass
 class _Open:
+    path: Path
     f: h5py.File
     attrs: dict[str, Any]
     meta: DatasetMeta
@@ -99,13 +115,14 @@ class _Open:
 
 
 @contextmanager
-def _open(source: str | os.PathLike[str], *, verify: bool | str = False) -> Iterator[_Open]:
-    """Open and check a dataset; `verify` True checks the sidecar sha256, a str that digest."""
-    path = Path(source)
+def _open(source: Source, *, verify: bool | None) -> Iterator[_Open]:
+    """Resolve, verify (``verify`` as in the module docstring), open and check a dataset."""
+    resolved = resolve_dataset(source)
+    path = resolved.path
     if not path.is_file():
         raise DatasetError(f"{path}: no such dataset file")
-    if verify:
-        verify_checksum(path, verify if isinstance(verify, str) else None)
+    if verify or (verify is None and resolved.sha256 is not None):
+        verify_checksum(path, resolved.sha256)
     with _faults(path, "opening"):
         if not h5py.is_hdf5(path):
             raise DatasetError(f"{path}: not an HDF5 file")
@@ -123,7 +140,7 @@ def _open(source: str | os.PathLike[str], *, verify: bool | str = False) -> Iter
             for m in migrations:
                 attrs = m.root(attrs)
             meta = meta_from_attrs(attrs)
-        yield _Open(f, attrs, meta, migrations)
+        yield _Open(path, f, attrs, meta, migrations)
     finally:
         f.close()
 
@@ -138,11 +155,12 @@ def _decode(index: np.ndarray) -> np.ndarray:
     return index.astype(dt)
 
 
-def _index(o: _Open, path: Path) -> np.ndarray:
+def _index(o: _Open) -> np.ndarray:
+    path = o.path
     with _faults(path, "reading the index"):
         names = list(o.f["plans"].keys())
         if o.migrations:  # rebuild from the (migrated) plans themselves
-            return _decode(np.array([index_row(_plan(o, path, n)) for n in names], INDEX_DTYPE))
+            return _decode(np.array([index_row(_plan(o, n)) for n in names], INDEX_DTYPE))
         index = o.f["index"][()]
         if (
             index.dtype != INDEX_DTYPE
@@ -153,7 +171,8 @@ def _index(o: _Open, path: Path) -> np.ndarray:
         return _decode(index)
 
 
-def _plan(o: _Open, path: Path, job_id: str) -> Plan:
+def _plan(o: _Open, job_id: str) -> Plan:
+    path = o.path
     with _faults(path, f"reading plan {job_id}"):
         g = o.f["plans"][job_id]
         if not bool(g.attrs.get("complete", False)):
@@ -171,53 +190,51 @@ def _plan(o: _Open, path: Path, job_id: str) -> Plan:
     return plan
 
 
-def read_meta(path: str | os.PathLike[str], *, verify: bool | str = False) -> DatasetMeta:
+def read_meta(source: Source, *, verify: bool | None = None) -> DatasetMeta:
     """The file's `DatasetMeta` after the full set of file-level checks."""
-    with _open(path, verify=verify) as o:
+    with _open(source, verify=verify) as o:
         return o.meta
 
 
-def read_index(path: str | os.PathLike[str], *, verify: bool | str = False) -> np.ndarray:
+def read_index(source: Source, *, verify: bool | None = None) -> np.ndarray:
     """The plan index as a structured array (fields of format.INDEX_DTYPE, strings as str)."""
-    with _open(path, verify=verify) as o:
-        return _index(o, Path(path))
+    with _open(source, verify=verify) as o:
+        return _index(o)
 
 
-def read_failures(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
+def read_failures(source: Source, *, verify: bool | None = None) -> list[dict[str, Any]]:
     """Records of jobs that produced no plan (JSON dicts: job_id, kind, message, attempts...)."""
-    with _open(path) as o, _faults(Path(path), "reading failures"):
+    with _open(source, verify=verify) as o, _faults(o.path, "reading failures"):
         return [json.loads(s) for s in o.f["failures"].asstr()[()]] if "failures" in o.f else []
 
 
 def iter_plans(
-    path: str | os.PathLike[str],
+    source: Source,
     job_ids: Iterable[str] | None = None,
     *,
-    verify: bool | str = False,
+    verify: bool | None = None,
 ) -> Iterator[Plan]:
     """Yield plans one at a time (all, or `job_ids` in that order); the file is open meanwhile."""
-    p = Path(path)
-    with _open(p, verify=verify) as o:
-        ids = list(_index(o, p)["job_id"]) if job_ids is None else list(job_ids)
+    with _open(source, verify=verify) as o:
+        ids = list(_index(o)["job_id"]) if job_ids is None else list(job_ids)
         for job_id in ids:
             if job_id not in o.f["plans"]:
-                raise DatasetError(f"{p}: no plan {job_id!r} in the file")
-            yield _plan(o, p, job_id)
+                raise DatasetError(f"{o.path}: no plan {job_id!r} in the file")
+            yield _plan(o, job_id)
 
 
 def read_plans(
-    path: str | os.PathLike[str],
+    source: Source,
     *,
     testbed: str | None = None,
     sequence: str | None = None,
     feasible: bool | None = None,
     plan_kind: str | None = None,
-    verify: bool | str = False,
+    verify: bool | None = None,
 ) -> tuple[DatasetMeta, list[Plan]]:
     """Meta and the plans matching every given filter (None: no filter), in file order."""
-    p = Path(path)
-    with _open(p, verify=verify) as o:
-        index = _index(o, p)
+    with _open(source, verify=verify) as o:
+        index = _index(o)
         keep = np.ones(len(index), dtype=bool)
         for field, want in (
             ("testbed", testbed),
@@ -227,4 +244,4 @@ def read_plans(
         ):
             if want is not None:
                 keep &= index[field] == want
-        return o.meta, [_plan(o, p, j) for j in index["job_id"][keep]]
+        return o.meta, [_plan(o, j) for j in index["job_id"][keep]]

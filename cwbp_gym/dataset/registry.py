@@ -1,5 +1,8 @@
 """Published datasets: ``registry/datasets.toml``, name resolution and the download cache.
 
+`resolve_dataset` is the one place a dataset source (registry name or path) becomes a local
+file and the sha256 it must have; every reader and entry point goes through it.
+
 Each ``[[dataset]]`` entry has: ``name`` (without version), ``version`` (int >= 1),
 ``sha256`` (hex), ``size`` [bytes], ``path`` (relative to the folder holding ``registry/``)
 and/or ``url`` (``https://``, ``http://`` or ``file://``), ``description``.
@@ -18,7 +21,7 @@ import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
 
-from cwbp_gym.dataset.checksum import fsync_dir, write_sidecar
+from cwbp_gym.dataset.checksum import fsync_dir, sidecar_digest, write_sidecar
 from cwbp_gym.errors import DatasetError, MissingDependencyError, RegistryError
 
 try:
@@ -29,7 +32,14 @@ except ImportError:  # Python 3.10
     except ImportError:
         tomllib = None  # type: ignore[assignment]
 
-__all__ = ["DatasetEntry", "cache_dir", "default_registry_path", "load_registry", "resolve"]
+__all__ = [
+    "DatasetEntry",
+    "ResolvedDataset",
+    "cache_dir",
+    "default_registry_path",
+    "load_registry",
+    "resolve_dataset",
+]
 
 _REQUIRED = ("name", "version", "sha256", "size", "description")
 
@@ -100,21 +110,41 @@ def load_registry(path: Path | None = None) -> dict[str, DatasetEntry]:
     return entries
 
 
+@dataclass(frozen=True)
+class ResolvedDataset:
+    """A dataset source located on disk.
+
+    ``sha256`` is the digest the file must have: the registry entry's for a name, else the
+    one in the ``FILE.sha256`` sidecar beside the file, else None (nothing to verify).
+    ``name`` is the registry id ``name-vN`` the source resolved through (None for a path).
+    """
+
+    path: Path
+    sha256: str | None
+    name: str | None = None
+
+
 def _looks_like_path(source: str) -> bool:
     return source.endswith((".h5", ".hdf5")) or os.sep in source or "/" in source
 
 
-def resolve(
-    source: str | os.PathLike[str], *, registry: Path | None = None
-) -> tuple[Path, str | None]:
-    """A dataset name or local path -> (local file, expected sha256 or None for plain paths).
+def resolve_dataset(
+    source: str | os.PathLike[str] | ResolvedDataset, *, registry: Path | None = None
+) -> ResolvedDataset:
+    """A registry name (``name-vN``, or ``name`` for its highest version) or a local path ->
+    the file and its expected sha256 (see `ResolvedDataset`); a `ResolvedDataset` is
+    returned as is.
 
-    The caller verifies the returned digest when reading (the reader does so). A name whose
-    entry has only a URL is downloaded into the cache first.
+    A name whose entry has only a URL is downloaded into the cache first (size and sha256
+    checked). Nothing is hashed here: readers verify ``sha256`` when they open the file.
+    DatasetError for an unknown name or a malformed sidecar; RegistryError for a broken
+    registry file.
     """
+    if isinstance(source, ResolvedDataset):
+        return source
     text = os.fspath(source)
     if isinstance(source, os.PathLike) or _looks_like_path(text) or Path(text).is_file():
-        return Path(text), None
+        return ResolvedDataset(Path(text), sidecar_digest(Path(text)))
     entries = load_registry(registry)
     entry = entries.get(text)
     if entry is None:
@@ -126,13 +156,13 @@ def resolve(
             )
         entry = versions[-1]
     if entry.path is not None and entry.path.is_file():
-        return entry.path, entry.sha256
+        return ResolvedDataset(entry.path, entry.sha256, entry.id)
     if entry.url is None:
         raise DatasetError(f"{entry.path}: dataset {entry.id} is not present and has no URL")
     target = cache_dir() / "datasets" / f"{entry.id}.h5"
     if not (target.is_file() and target.stat().st_size == entry.size):
         download(entry, target)
-    return target, entry.sha256
+    return ResolvedDataset(target, entry.sha256, entry.id)
 
 
 def download(entry: DatasetEntry, target: Path) -> Path:

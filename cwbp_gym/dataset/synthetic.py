@@ -13,11 +13,9 @@ import numpy as np
 
 from cwbp_gym.dataset.meta import RobotLayout
 from cwbp_gym.dataset.plan import Feasibility, FrameReference, Plan
+from cwbp_gym.robot.g1 import END_EFFECTORS, FOOT_FRAMES, PLANNING_FRAME_NAMES
 
 __all__ = ["synthetic_layout", "synthetic_plan"]
-
-_EE = ("left_foot", "right_foot", "left_palm", "right_palm")
-_FRAMES = ("torso", "left_palm", "right_palm", "left_knee", "right_knee", "left_foot", "right_foot")
 
 
 def synthetic_layout(nu: int = 27) -> RobotLayout:
@@ -27,9 +25,9 @@ def synthetic_layout(nu: int = 27) -> RobotLayout:
         nv=6 + nu,
         nu=nu,
         joint_names=tuple(f"joint_{i:02d}" for i in range(nu)),
-        end_effectors=_EE,
-        contact_dims=(6, 6, 3, 3),
-        planning_frames=_FRAMES,
+        end_effectors=END_EFFECTORS,
+        contact_dims=tuple(6 if e in FOOT_FRAMES else 3 for e in END_EFFECTORS),
+        planning_frames=PLANNING_FRAME_NAMES,
         joint_position_limits=tuple((-2.5, 2.5) for _ in range(nu)),
         torque_limits=tuple(88.0 for _ in range(nu)),
     )

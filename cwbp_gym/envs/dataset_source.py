@@ -8,9 +8,8 @@ from __future__ import annotations
 
 import os
 from functools import lru_cache
-from pathlib import Path
 
-from cwbp_gym.dataset import Dataset, load_dataset
+from cwbp_gym.dataset import Dataset, ResolvedDataset, load_dataset, resolve_dataset
 from cwbp_gym.envs.registration import DEFAULT_DATASET
 from cwbp_gym.errors import DatasetError
 from cwbp_gym.robot import g1
@@ -26,9 +25,9 @@ _HOW_TO = (
 
 
 @lru_cache(maxsize=8)
-def _load(path: str, stamp: tuple[int, int], testbed: str) -> Dataset:
-    del stamp  # part of the cache key only: a rewritten file is read again
-    return load_dataset(path, testbed=testbed, feasible=True)
+def _load(resolved: ResolvedDataset, stamp: tuple[int, int], testbed: str) -> Dataset:
+    del stamp  # part of the cache key only: a rewritten file is read (and verified) again
+    return load_dataset(resolved, testbed=testbed, feasible=True)
 
 
 def env_dataset(
@@ -38,29 +37,30 @@ def env_dataset(
     locked: tuple[str, ...] = g1.DEFAULT_LOCKED_JOINTS,
 ) -> Dataset:
     """The feasible plans of ``testbed`` (and ``sequence``) from ``source``: a `Dataset`, a
-    path, a registry name, or None for `DEFAULT_DATASET`. Files are read once per process.
+    path, a registry name, or None for `DEFAULT_DATASET`. Files are read once per process,
+    and their sha256 checked whenever a digest is known (registry entry or sidecar; see
+    `cwbp_gym.dataset.load_dataset`). To skip that check for a very large file, pass a
+    `Dataset` loaded with ``verify=False``.
 
-    Raises `DatasetError` when the source is absent or broken, has no plan for the testbed,
-    or was planned for another robot model.
+    Raises `DatasetError` when the source is absent, broken or fails its checksum, has no
+    plan for the testbed, or was planned for another robot model.
     """
     if isinstance(source, Dataset):
         ds = source.select(testbed=testbed, feasible=True)
     else:
         name = DEFAULT_DATASET if source is None else os.fspath(source)
-        from cwbp_gym.dataset.registry import resolve
-
         try:
-            path, _ = resolve(name)
+            resolved = resolve_dataset(name)
         except DatasetError as exc:
             if source is None or name == DEFAULT_DATASET:
                 raise DatasetError(
                     f"the default dataset {DEFAULT_DATASET!r} is not available ({exc}). {_HOW_TO}"
                 ) from None
             raise
-        if not Path(path).is_file():
-            raise DatasetError(f"{path}: no such dataset file. {_HOW_TO}")
-        st = Path(path).stat()
-        ds = _load(name if source is None else str(path), (st.st_mtime_ns, st.st_size), testbed)
+        if not resolved.path.is_file():
+            raise DatasetError(f"{resolved.path}: no such dataset file. {_HOW_TO}")
+        st = resolved.path.stat()
+        ds = _load(resolved, (st.st_mtime_ns, st.st_size), testbed)
     if sequence is not None:
         ds = ds.select(sequence=sequence)
     if len(ds) == 0:

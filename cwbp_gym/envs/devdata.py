@@ -29,9 +29,9 @@ from cwbp_gym.dataset import (
     FrameReference,
     Plan,
     RobotLayout,
+    git_revision,
     write_dataset,
 )
-from cwbp_gym.dataset.meta import git_revision
 from cwbp_gym.registry import (
     definition_hash,
     list_sequences,
@@ -40,14 +40,13 @@ from cwbp_gym.registry import (
     load_testbed,
 )
 from cwbp_gym.robot import g1
-from cwbp_gym.robot.layout import END_EFFECTORS, dataset_layout
+from cwbp_gym.robot.layout import dataset_layout
 from cwbp_gym.robot.mujoco_model import build_mujoco_model, standing_qpos
 from cwbp_gym.robot.state import mj_to_pin_qpos
 
 __all__ = ["DEV_NAME", "dev_layout", "standing_plan", "write_dev_dataset"]
 
 DEV_NAME = "cwbp-g1-dev-v1"
-EES = END_EFFECTORS
 
 
 def dev_layout(locked: tuple[str, ...] = g1.DEFAULT_LOCKED_JOINTS) -> RobotLayout:
@@ -76,7 +75,7 @@ def standing_plan(
     t = np.arange(T) / rate
     q = np.tile(mj_to_pin_qpos(qpos), (T, 1))
     weight = float(model.body_subtreemass[1] * -model.opt.gravity[2])  # [N]
-    forces = {ee: np.zeros((T - 1, 6 if ee.endswith("foot") else 3)) for ee in EES}
+    forces = {ee: np.zeros((T - 1, 6 if ee in g1.FOOT_FRAMES else 3)) for ee in g1.END_EFFECTORS}
     for ee in g1.FOOT_FRAMES:
         forces[ee][:, 2] = weight / 2.0
     refs = {}

@@ -16,21 +16,15 @@ import mujoco
 import numpy as np
 
 from cwbp_gym.dataset import Plan
+from cwbp_gym.robot import g1
+from cwbp_gym.robot.g1 import END_EFFECTORS
 from cwbp_gym.robot.state import pin_to_mj_qpos
 
-__all__ = ["CONTACT_EES", "TRACKED_FRAMES", "Reference", "build_reference", "quat_to_matrix"]
+__all__ = ["TRACKED_FRAMES", "Reference", "build_reference", "quat_to_matrix"]
 
-#: Frames whose base-relative positions are tracked: hands, knees, feet.
-TRACKED_FRAMES: tuple[str, ...] = (
-    "left_palm",
-    "right_palm",
-    "left_knee",
-    "right_knee",
-    "left_foot",
-    "right_foot",
-)
-#: Contact end effectors, in the order of every contact array of the env.
-CONTACT_EES: tuple[str, ...] = ("left_foot", "right_foot", "left_palm", "right_palm")
+#: Frames whose base-relative positions are tracked: hands, knees, feet. Every contact
+#: array of the env is in `cwbp_gym.robot.END_EFFECTORS` order.
+TRACKED_FRAMES: tuple[str, ...] = (*g1.PALM_FRAMES, *g1.KNEE_FRAMES, *g1.FOOT_FRAMES)
 
 
 @dataclass(frozen=True, eq=False)
@@ -47,7 +41,7 @@ class Reference:
     com: np.ndarray  # (N+1, 3) [m] centre of mass, world
     ee_world: np.ndarray  # (N+1, 6, 3) [m] TRACKED_FRAMES positions, world
     ee_rel: np.ndarray  # (N+1, 6, 3) [m] the same relative to the base, in the base frame
-    force: np.ndarray  # (N+1, 4, 3) [N] planned contact force on each CONTACT_EES, world
+    force: np.ndarray  # (N+1, 4, 3) [N] planned contact force on each END_EFFECTORS, world
     active: np.ndarray  # (N+1, 4) bool planned contact
     normal: np.ndarray  # (N+1, 4, 3) planned surface normal (zeros where inactive)
     phase: np.ndarray  # (N+1,) int contact phase
@@ -121,13 +115,13 @@ def build_reference(
     ee_rel = np.einsum("kji,kfj->kfi", rot, ee_world - qpos[:, None, 0:3])
 
     jf = np.minimum(j, plan.n_knots - 2)  # forces live on the T - 1 intervals
-    force = np.zeros((n + 1, len(CONTACT_EES), 3))
+    force = np.zeros((n + 1, len(END_EFFECTORS), 3))
     if plan.contact_forces is not None:
-        for e, ee in enumerate(CONTACT_EES):
+        for e, ee in enumerate(END_EFFECTORS):
             if ee in plan.contact_forces:
                 force[:, e] = plan.contact_forces[ee][jf, 0:3]
     phase = plan.phase_index[j].astype(np.int64)
-    cols = [end_effectors.index(ee) for ee in CONTACT_EES]  # dataset column -> env order
+    cols = [end_effectors.index(ee) for ee in END_EFFECTORS]  # dataset column -> env order
     active = plan.active_contacts[phase][:, cols]
     normal = plan.contact_normals[phase][:, cols]
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from cwbp_gym.envs.reference import CONTACT_EES, TRACKED_FRAMES
+from cwbp_gym.envs.reference import TRACKED_FRAMES
 from cwbp_gym.registry import Testbed
 from cwbp_gym.robot import g1
 from cwbp_gym.scenes import build_scene_spec
@@ -47,7 +47,7 @@ def build_scene(
         for act in spec.actuators:
             kp, kd = specs[act.target].gains(gains)
             act.set_to_position(kp=kp, kv=kd)
-    for ee in CONTACT_EES:
+    for ee in g1.END_EFFECTORS:
         _add_contact_sensor(spec, ee, g1.PLANNING_FRAMES[ee].link, _CONTACT_BITS)
     for link in (*HIP_LINKS, g1.ROOT_BODY):
         _add_contact_sensor(spec, link, link, 1)
@@ -87,7 +87,7 @@ def index_scene(model: mujoco.MjModel, testbed: Testbed, mass_links: tuple[str, 
     sens = _ids(
         model,
         mujoco.mjtObj.mjOBJ_SENSOR,
-        tuple(_PREFIX + n for n in (*CONTACT_EES, *HIP_LINKS, g1.ROOT_BODY)),
+        tuple(_PREFIX + n for n in (*g1.END_EFFECTORS, *HIP_LINKS, g1.ROOT_BODY)),
     )
     adr = model.sensor_adr[sens]
     if np.any(np.diff(adr[:4]) != 7):

@@ -13,13 +13,14 @@ from typing import Literal
 import numpy as np
 
 from cwbp_gym.registry import geometry
+from cwbp_gym.robot import g1
 
 #: Planning-frame groups that free-space regions are assigned to.
 FRAME_GROUPS: dict[str, tuple[str, ...]] = {
-    "torso": ("torso",),
-    "hands": ("left_palm", "right_palm"),
-    "knees": ("left_knee", "right_knee"),
-    "feet": ("left_foot", "right_foot"),
+    "torso": (g1.TORSO_FRAME,),
+    "hands": g1.PALM_FRAMES,
+    "knees": g1.KNEE_FRAMES,
+    "feet": g1.FOOT_FRAMES,
 }
 
 #: The ground plane ``z = 0`` is the obstacle named "floor" (it is not in `Testbed.obstacles`).

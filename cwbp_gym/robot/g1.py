@@ -155,9 +155,16 @@ PLANNING_FRAMES: dict[str, PlanningFrame] = {
     )
 }
 
-#: Contact end-effectors: feet carry 6D wrenches, palms 3D forces.
+#: Planning-frame names in the paper's order: torso, palms, knees, feet.
+PLANNING_FRAME_NAMES: tuple[str, ...] = tuple(PLANNING_FRAMES)
+#: The planning frames by body part, the pairs ordered (left, right).
+TORSO_FRAME: str = "torso"
 FOOT_FRAMES: tuple[str, ...] = ("left_foot", "right_foot")
 PALM_FRAMES: tuple[str, ...] = ("left_palm", "right_palm")
+KNEE_FRAMES: tuple[str, ...] = ("left_knee", "right_knee")
+#: Contact end effectors, the column order of every contact array: feet carry 6D wrenches,
+#: palms 3D forces.
+END_EFFECTORS: tuple[str, ...] = (*FOOT_FRAMES, *PALM_FRAMES)
 
 #: Nominal standing posture [rad]: knees slightly bent, arms slightly abducted
 #: (unlisted joints are 0). Soles are flat and level in this posture.

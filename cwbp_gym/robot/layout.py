@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from cwbp_gym.dataset.meta import RobotLayout
 from cwbp_gym.robot import g1
+from cwbp_gym.robot.g1 import END_EFFECTORS
 
-#: Contact end effectors, the column order of every contact array (feet 6D, palms 3D).
-END_EFFECTORS: tuple[str, ...] = ("left_foot", "right_foot", "left_palm", "right_palm")
+__all__ = ["END_EFFECTORS", "dataset_layout"]
 
 
 def dataset_layout(locked: tuple[str, ...] = g1.DEFAULT_LOCKED_JOINTS) -> RobotLayout:
@@ -19,7 +19,7 @@ def dataset_layout(locked: tuple[str, ...] = g1.DEFAULT_LOCKED_JOINTS) -> RobotL
         joint_names=joints,
         end_effectors=END_EFFECTORS,
         contact_dims=tuple(6 if e in g1.FOOT_FRAMES else 3 for e in END_EFFECTORS),
-        planning_frames=tuple(g1.PLANNING_FRAMES),
+        planning_frames=g1.PLANNING_FRAME_NAMES,
         joint_position_limits=tuple((specs[j].lower, specs[j].upper) for j in joints),
         torque_limits=tuple(specs[j].effort for j in joints),
     )

@@ -17,6 +17,7 @@ import numpy as np
 
 from cwbp_gym.errors import CwbpError
 from cwbp_gym.registry import Sequence, Testbed, load_sequence, load_testbed
+from cwbp_gym.robot import g1
 from cwbp_gym.scenes.builder import build_scene_model, env_geom_ids, nominal_qpos
 
 _COLOURS = {
@@ -152,9 +153,7 @@ def render_testbed(
         )
         renderer.update_scene(data, camera=cam)
         if seq is not None:
-            start = {s: data.site(s).xpos.copy() for s in ("torso", "left_knee", "right_knee",
-                                                            "left_palm", "right_palm",
-                                                            "left_foot", "right_foot")}  # fmt: skip
+            start = {s: data.site(s).xpos.copy() for s in g1.PLANNING_FRAME_NAMES}
             add_sequence_markers(renderer.scene, seq, start)
         img = renderer.render()
     finally:

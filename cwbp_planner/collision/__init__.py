@@ -13,8 +13,8 @@ origins. Equivalently ``α*`` is the gauge of the Minkowski difference ``S_a ⊕
 form (`capsule_proximity`, no iteration, rounding-level accuracy). Every other pair: the
 SOCP of eq. 6 solved by our batched NumPy primal-dual interior-point method (Mehrotra,
 Nesterov-Todd scaling) to a duality gap of 1e-9 on a problem scaled to ``α = O(1)``,
-then polished by Newton steps on the identified active set to a KKT residual of 1e-12
-(α* to ~1e-13 relative; 1e-9 where a degenerate pose rejects the polish).
+then refined by Newton steps on the identified active set to a KKT residual of 1e-12
+(α* to ~1e-13 relative; 1e-9 where a degenerate pose rejects the refinement).
 
 **Gradients.** ``∂α*/∂(p_a, ω_a, p_b, ω_b)`` by the envelope theorem on the Lagrangian at
 the primal-dual solution, a wrench of the dual force ``f = ∂α/∂p_b`` about the contact

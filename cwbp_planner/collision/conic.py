@@ -15,8 +15,8 @@ positively homogeneous of degree 1 in ``d`` and its gradient of degree 0, so
 ``α* = α̂ ‖d‖/κ``, ``x* = p_a + x̂ ‖d‖/κ`` and ``f`` is unchanged. The gradient comes from
 the duals by the envelope theorem: ``f = ∂α/∂p_b = -G_{b,x}ᵀ λ_b`` (averaged with
 ``+G_{a,x}ᵀ λ_a``, equal at the optimum). Solved by `cwbp_planner.collision.socp` to a
-duality gap of 1e-9 on ``α̂``, then polished by `cwbp_planner.collision.polish` to a KKT
-residual of 1e-12 (α* to ~1e-13 relative; where a degenerate pose rejects the polish, the
+duality gap of 1e-9 on ``α̂``, then refined by `cwbp_planner.collision.newton` to a KKT
+residual of 1e-12 (α* to ~1e-13 relative; where a degenerate pose rejects the refinement, the
 IPM's 1e-9). Cost: ~40-350 µs per pair batched (more faces, more rows), ~3-8 ms single.
 """
 
@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from cwbp_planner.collision.gradients import Proximity
-from cwbp_planner.collision.polish import polish
+from cwbp_planner.collision.newton import newton_refine
 from cwbp_planner.collision.primitives import Box, Capsule, Ellipsoid, Polytope, Shape, Sphere
 from cwbp_planner.collision.socp import solve_socp
 
@@ -113,7 +113,7 @@ def socp_proximity(
     n_soc = (rows_a[2].shape[1] + rows_b[2].shape[1]) // 4
     c = np.zeros(n_var)
     c[3] = 1.0
-    sol, _ = polish(c, g, h, n_lp, n_soc, solve_socp(c, g, h, n_lp, n_soc, tol=tol))
+    sol, _ = newton_refine(c, g, h, n_lp, n_soc, solve_socp(c, g, h, n_lp, n_soc, tol=tol))
 
     # Shape a owns LP rows [0, la) and SOC rows [n_lp, n_lp + sa); shape b the rest.
     la, sa = rows_a[0].shape[1], rows_a[2].shape[1]

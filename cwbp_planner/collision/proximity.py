@@ -3,8 +3,8 @@
 Dispatch: sphere/capsule pairs take the exact closed form of
 `cwbp_planner.collision.capsules`; every other pair (ellipsoid, box, polytope involved)
 takes the SOCP of `cwbp_planner.collision.conic`, solved by the batched interior-point
-method and polished by Newton steps (relative accuracy ~1e-13, 1e-9 where a degenerate
-pose stops the polish). Gradients come with the value (`Proximity`).
+method and refined by Newton steps (relative accuracy ~1e-13, 1e-9 where a degenerate
+pose stops the refinement). Gradients come with the value (`Proximity`).
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from cwbp_planner.tolerances import PENETRATION_TOL
+from cwbp_planner.stage3.tolerances import PENETRATION_TOL
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -54,8 +54,8 @@ class Stage3Config:
     friction_facets: int = 4
     #: Baumgarte gains of the contact models (position [1/s²], velocity [1/s]). The
     #: velocity gain is 1/dt: with explicit Euler a contact's velocity error then dies in
-    #: one knot; at 2/dt (50 at 40 ms, used before) it flips sign every knot without
-    #: decaying, and pass 1 stalled with gaps ~60 at the palms' wrists (hole_step_on).
+    #: one knot; at 2/dt it flips sign every knot without decaying, and pass 1 stalled
+    #: with gaps ~60 at the palms' wrists (hole_step_on).
     contact_gains: tuple[float, float] = (0.0, 25.0)
 
     # --- collisions (eq. 9) -------------------------------------------------------------
@@ -67,11 +67,6 @@ class Stage3Config:
     #: A pair active at a knot is also constrained this many knots before and after it
     #: (pass 2 moves the trajectory in time as well as in space).
     collision_window: int = 5
-    #: Pass 2 starts with this many CSQP iterations where the active pairs are a quadratic
-    #: barrier cost of weight ``w_collision_penalty`` [1/m²] (a homotopy from pass 1's
-    #: penetrations: hard constraints from 10 cm deep made CSQP diverge), then hard.
-    collision_penalty_iters: int = 0
-    w_collision_penalty: float = 1e4
     #: Pass-2 retry as a continuation when the first pass 2 ends with gaps or constraint
     #: violation above ``pass2_retry_gap``: in round r of R the bound of a pair that pass 1
     #: left at d₁ < bound is d₁ + r/R (bound − d₁), ``collision_round_iters`` CSQP
@@ -80,29 +75,44 @@ class Stage3Config:
     collision_rounds: int = 3
     collision_round_iters: int = 8
     pass2_retry_gap: float = 1e-2
-    #: Active-set rounds of pass 2 (`solve._active_set_round`): 1 = once, when a pair
+    #: Active-set rounds of pass 2 (`collision_pass.active_set_round`): 1 = once, when a pair
     #: pass 2 did not constrain ends deeper than the accepted penetration, solve pass 2
     #: again with the pairs near its plan too; 0 = never.
     active_set_rounds: int = 1
+    #: A re-solved pass 2 (active-set round) replaces the kept one only when its gaps
+    #: stay within this factor of the kept one's (or ``pass2_retry_gap``): CSQP's gap
+    #: norm sums over knots, so deeper-pair gains bought with 10x the gaps are refused.
+    active_set_gap_ratio: float = 10.0
+    #: Pass 2 falls back to pass 1 when its gaps exceed ``max(fallback_gap_ratio × pass-1
+    #: gaps, fallback_gap_floor)`` and it is not collision-free (the collision constraints
+    #: fought the guides and lost both); a collision-free pass 2 is kept whatever its gaps,
+    #: since the polish closes gaps but not penetrations.
+    fallback_gap_ratio: float = 100.0
+    fallback_gap_floor: float = 1.0
     #: ADMM iterations per QP in pass 2 (its QPs carry the collision rows).
     max_qp_iters_pass2: int = 50
     #: Keep the IK reference postures (the seed and x_reg target) collision-free too:
     #: reference postures from the guides alone crossed the legs by 14 cm (hole_step_on).
     ik_collisions: bool = True
-    #: IK reference shape (`initialisation.schedule_reference`): C¹ through the keys
-    #: (else constant velocity per segment), rounds of extra keys where the curve between
-    #: keys cuts a collision bound, and the CoM weight while a palm or knee is held.
-    reference_smooth: bool = True
-    reference_refine_rounds: int = 3
-    ik_com_weight_braced: float = 1.0
+    #: IK reference shape (`reference.schedule_reference`): C¹ through the keys if
+    #: ``reference_smooth`` (else piecewise geodesic, constant velocity per segment),
+    #: ``reference_refine_rounds`` rounds of extra keys where the curve between keys cuts a
+    #: collision bound, and the CoM weight while a palm or knee is held. Shipped: piecewise
+    #: geodesic without refinement and CoM weight 10 — with the smooth, refined reference
+    #: (CoM weight 1) pass 1 converges more often, but pass 2 planned fewer of the
+    #: registry sequences from it (hole_step_over) and its successes were slower.
+    reference_smooth: bool = False
+    reference_refine_rounds: int = 0
+    ik_com_weight_braced: float = 10.0
     self_collision: bool = True
     environment_collision: bool = True
 
-    #: Seed torques: "balanced" — per knot, contact forces inside their cones that best
+    #: Seed torques: "quasi-static" — crocoddyl's minimum-norm ``quasiStatic`` (no cones,
+    #: no limits: 2-3.6x the wrists' limits at palm contacts; shipped, with the filter line
+    #: search below); "balanced" — per knot, contact forces inside their cones that best
     #: balance the reference motion and the torques they leave, weighted by the torque
-    #: limits (`seed.balanced_controls`); "quasi-static" — crocoddyl's minimum-norm
-    #: ``quasiStatic`` (no cones, no limits: 2-3.6x the wrists' limits at palm contacts).
-    seed: Literal["balanced", "quasi-static"] = "balanced"
+    #: limits (`seed.balanced_controls`).
+    seed: Literal["balanced", "quasi-static"] = "quasi-static"
 
     # --- solver (mim_solvers.SolverCSQP) ----------------------------------------------
     #: Pass 1 (dynamics, guides, limits; no collisions). False = the "w/o dyn pass"
@@ -120,14 +130,15 @@ class Stage3Config:
     #: taking full steps that traded one against the other; with the merit both converge
     #: in ~20 iterations (and the flat-ground test's stalls at KKT 0.1 under the filter).
     #: Yet pass 2 solved hole_step_over from the filter's pass 1 and not from the
-    #: merit's: `FILTER_SETTINGS` keeps the filter.
-    line_search: Literal["merit", "filter"] = "merit"
+    #: merit's, and Table I's 41/50 was planned with the filter: it ships. The polish
+    #: always uses the merit.
+    line_search: Literal["merit", "filter"] = "filter"
     #: Early stop (pass 1 and the last pass-2 round): every ``early_stop_every`` SQP
     #: iterations, stop when gaps and constraint violation (CSQP's norms) are below
     #: ``early_stop_gap`` and the cost moved by less than ``early_stop_cost_rtol``
     #: (relative) since the last check. 0 = run the iteration budget (or CSQP's own KKT
-    #: test).
-    early_stop_every: int = 10
+    #: test): shipped for pass 1 and pass 2, whose plans Table I measured.
+    early_stop_every: int = 0
     #: Wall-clock cap [s] of one CSQP solve call (a pass, or one pass-2 round): a safety
     #: net for runaway passes (a pass 2 of hole_step_on took 10 min with the merit line
     #: search); normal passes take 20-130 s here. It makes a capped plan depend on the
@@ -135,9 +146,9 @@ class Stage3Config:
     max_solve_time: float = 240.0
     early_stop_gap: float = 1e-3
     early_stop_cost_rtol: float = 1e-3
-    #: Polish (`solve.polish_stage3`): a plan that fails the independent check by a
+    #: Polish (`polish.polish_stage3`): a plan that fails the independent check by a
     #: little (worst violation at most ``polish_below`` times its tolerance,
-    #: `pipeline._violation`) gets up to ``polish_iters`` more CSQP iterations from where
+    #: `polish.violation`) gets up to ``polish_iters`` more CSQP iterations from where
     #: it ended, under the merit line search with tighter QPs (``polish_max_qp_iters``,
     #: ``polish_eps_abs``); the collision pairs near its own trajectory are hard, each no
     #: closer than it is and no deeper than the accepted penetration less the margin.
@@ -149,11 +160,11 @@ class Stage3Config:
     #: polished too, however large its gaps: hole_step_on from (-0.046, -0.048) ended
     #: pass 2 (filter line search, from a pass 1 stalled at gaps 56) collision-free with
     #: gaps 17 and defect 0.97; polished (60 iterations, 118 s): feasible. Unpolished,
-    #: its second attempt ended 10 cm deep (919 s in all). The polish stops early like
-    #: pass 1 (every 10 iterations, `early_stop_gap` / `early_stop_cost_rtol`); 100
-    #: iterations because hole_step_on from (0.036, -0.047) went from gaps 9.9 to
-    #: defect 3.6e-2 in 60 and 1.5e-3 in 88 (the 240 s cap). `pipeline._polish` runs a
-    #: second polish where the first helped and is still worth one, or ran into pairs.
+    #: it ended 10 cm deep (919 s in all). The polish stops early (`early_stop_gap` /
+    #: `early_stop_cost_rtol`); 100 iterations because hole_step_on from (0.036, -0.047)
+    #: went from gaps 9.9 to defect 3.6e-2 in 60 and 1.5e-3 in 88 (the 240 s cap).
+    #: `polish.polish_plan` runs a second polish where the first helped and is still
+    #: worth one, or ran into pairs.
     #: ``polish_gate_penetration`` [m] is twice the accepted penetration (the polish holds
     #: each pair to the accepted one): with the gate at the accepted penetration, the
     #: tilted stairs from (0.023, -0.013) ended its collision pass 4.0 cm deep with gaps
@@ -161,6 +172,7 @@ class Stage3Config:
     #: that ends deeper than this (and than its start) is retried with the pairs it ran
     #: into.
     polish_iters: int = 100
+    polish_early_stop_every: int = 10
     polish_below: float = 10.0
     polish_penetration: float = PENETRATION_TOL
     polish_gate_penetration: float = 2.0 * PENETRATION_TOL
@@ -171,22 +183,3 @@ class Stage3Config:
     max_qp_iters: int = 50
     eps_abs: float = 1e-3
     eps_rel: float = 0.0
-
-
-#: The earlier Stage-3 settings, before this config's defaults changed: filter line
-#: search, crocoddyl's quasi-static seed, piecewise-geodesic IK reference without
-#: refinement, CoM weight 10 throughout, full iteration budgets; same contact model. The
-#: pipeline's Stage-3 settings (the defaults were its retry, `PipelineConfig.stage3_retry`,
-#: until measured to rescue no plan). The defaults' pass 1 converges where this one
-#: stalls (hole_step_on from (-0.046, -0.048): gaps 3e-5 in 30 iterations vs 850 after
-#: 60; tilted stairs: 2.5e-7 vs 80), but from this one's pass 1 pass 2 planned
-#: hole_step_over feasibly and from the defaults' it did not, and this one's successes
-#: are the faster ones.
-FILTER_SETTINGS = Stage3Config(
-    line_search="filter",
-    seed="quasi-static",
-    reference_smooth=False,
-    reference_refine_rounds=0,
-    ik_com_weight_braced=10.0,
-    early_stop_every=0,
-)

@@ -198,12 +198,10 @@ def knot_model(
     *,
     terminal: bool = False,
     collision_pairs: Sequence[int] = (),
-    collision_penalty: float = 0.0,
     collision_lower: Mapping[int, float] | None = None,
 ) -> crocoddyl.IntegratedActionModelEuler:
     """The action model of the knot at time ``t`` [s] (``collision_pairs``: geometry pair
-    ids constrained at this knot; with ``collision_penalty`` > 0 they are a quadratic
-    barrier cost of that weight [1/m²] instead of hard constraints; ``collision_lower``
+    ids constrained at this knot, hard: signed distance ≥ lower bound; ``collision_lower``
     overrides a pair's lower bound [m], the margin less its contact allowance)."""
     state, nu, m = ctx.state, ctx.actuation.nu, ctx.model
     k_phase = problem.phase_at(t)
@@ -212,27 +210,7 @@ def knot_model(
     costs = crocoddyl.CostModelSum(state, nu)
     constraints = crocoddyl.ConstraintModelManager(state, nu)
     _add_contacts(ctx, cfg, phase, contacts, costs, constraints)
-
-    in_contact = {c.frame for c in phase.contacts}
-    w_goal = cfg.w_goal_terminal if terminal else cfg.w_goal
-    refs = problem.frame_reference(t)
-    for frame in problem.tracked_frames:
-        if frame in in_contact:
-            continue
-        residual = crocoddyl.ResidualModelFrameTranslation(
-            state, m.getFrameId(frame), np.asarray(refs[frame]), nu
-        )
-        weight = w_goal * (cfg.torso_weight if frame == "torso" else 1.0)
-        costs.addCost(f"{frame}_goal", crocoddyl.CostModelResidual(state, residual), weight)
-        if frame in g1.FOOT_FRAMES:
-            rot = _next_foot_rotation(problem, frame, k_phase)
-            if rot is not None:
-                r = crocoddyl.ResidualModelFrameRotation(state, m.getFrameId(frame), rot, nu)
-                costs.addCost(
-                    f"{frame}_orientation",
-                    crocoddyl.CostModelResidual(state, r),
-                    cfg.w_foot_orientation,
-                )
+    _add_tracking(ctx, cfg, problem, t, k_phase, costs, terminal)
 
     nj = m.nv - 6
     wx = np.concatenate(
@@ -259,32 +237,53 @@ def knot_model(
             "torque_limits", crocoddyl.ConstraintModelResidual(state, u, -ctx.effort, ctx.effort)
         )
     if collision_pairs:
-        n = len(collision_pairs)
-        allow = pair_allowances(ctx, problem.phases, t)
-        lower = np.array([cfg.collision_margin - allow.get(p, 0.0) for p in collision_pairs])
-        if collision_lower:
-            lower = np.array(
-                [collision_lower.get(p, b) for p, b in zip(collision_pairs, lower, strict=True)]
-            )
-        residual = ResidualModelCollisionDistances(state, nu, ctx.geometry, collision_pairs)
-        if collision_penalty > 0.0:
-            barrier = crocoddyl.ActivationModelQuadraticBarrier(
-                crocoddyl.ActivationBounds(lower, np.full(n, 1e3))
-            )
-            costs.addCost(
-                "collisions",
-                crocoddyl.CostModelResidual(state, barrier, residual),
-                collision_penalty,
-            )
-        else:
-            constraints.addConstraint(
-                "collisions",
-                crocoddyl.ConstraintModelResidual(state, residual, lower, np.full(n, np.inf)),
-            )
+        constraints.addConstraint(
+            "collisions",
+            _collision_constraint(ctx, cfg, problem, t, collision_pairs, collision_lower),
+        )
     dam = crocoddyl.DifferentialActionModelContactFwdDynamics(
         state, ctx.actuation, contacts, costs, constraints, 0.0, True
     )
     return crocoddyl.IntegratedActionModelEuler(dam, 0.0 if terminal else cfg.dt)
+
+
+def _add_tracking(ctx, cfg, problem, t, k_phase, costs, terminal: bool) -> None:
+    """Frame tracking of the guides (eq. 10's goal term) for the frames not in contact,
+    and the swing feet's orientation towards their next contact surface."""
+    state, nu, m = ctx.state, ctx.actuation.nu, ctx.model
+    in_contact = {c.frame for c in problem.phases[k_phase].contacts}
+    w_goal = cfg.w_goal_terminal if terminal else cfg.w_goal
+    refs = problem.frame_reference(t)
+    for frame in problem.tracked_frames:
+        if frame in in_contact:
+            continue
+        residual = crocoddyl.ResidualModelFrameTranslation(
+            state, m.getFrameId(frame), np.asarray(refs[frame]), nu
+        )
+        weight = w_goal * (cfg.torso_weight if frame == "torso" else 1.0)
+        costs.addCost(f"{frame}_goal", crocoddyl.CostModelResidual(state, residual), weight)
+        if frame in g1.FOOT_FRAMES:
+            rot = _next_foot_rotation(problem, frame, k_phase)
+            if rot is not None:
+                r = crocoddyl.ResidualModelFrameRotation(state, m.getFrameId(frame), rot, nu)
+                costs.addCost(
+                    f"{frame}_orientation",
+                    crocoddyl.CostModelResidual(state, r),
+                    cfg.w_foot_orientation,
+                )
+
+
+def _collision_constraint(ctx, cfg, problem, t, pairs, lower_override):
+    """Signed distance ≥ bound [m] for each pair id: the margin less the pair's contact
+    allowance at ``t``, unless ``lower_override`` gives the pair's bound."""
+    allow = pair_allowances(ctx, problem.phases, t)
+    lower = np.array([cfg.collision_margin - allow.get(p, 0.0) for p in pairs])
+    if lower_override:
+        lower = np.array([lower_override.get(p, b) for p, b in zip(pairs, lower, strict=True)])
+    residual = ResidualModelCollisionDistances(ctx.state, ctx.actuation.nu, ctx.geometry, pairs)
+    return crocoddyl.ConstraintModelResidual(
+        ctx.state, residual, lower, np.full(len(pairs), np.inf)
+    )
 
 
 #: Contact transition window [s]: this long before a contact starts and after it ends,

@@ -1,4 +1,4 @@
-"""A stand-in for `cwbp_planner.benchmark.run_trial` in spawned trial processes: the
+"""A stand-in for `cwbp_planner.pipeline.benchmark.run_trial` in spawned trial processes: the
 sequence name says what to do ("crash": die in native-code style, "raise": raise);
 otherwise a feasible trial whose reason reports the process's solver threads."""
 
@@ -7,7 +7,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from cwbp_planner.benchmark import Trial
+from cwbp_planner.pipeline.benchmark import Trial
 from cwbp_planner.threads import THREADS_ENV
 
 FAKE_TRIAL = f"{Path(__file__).resolve()}:run_trial"

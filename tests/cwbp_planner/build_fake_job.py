@@ -19,7 +19,7 @@ from pathlib import Path
 from cwbp_gym.dataset import Plan
 from cwbp_gym.dataset.synthetic import synthetic_layout, synthetic_plan
 from cwbp_gym.errors import PlanInfeasible
-from cwbp_planner.jobs import JobSpec, PlannerDescription
+from cwbp_planner.build.jobs import JobSpec, PlannerDescription
 
 
 def _cfg() -> tuple[float, float]:

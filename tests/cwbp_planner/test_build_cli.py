@@ -10,8 +10,7 @@ from pathlib import Path
 import h5py
 import pytest
 
-from cwbp_gym.dataset import load_dataset, read_index, read_meta, write_dataset
-from cwbp_gym.dataset.checksum import sidecar_path
+from cwbp_gym.dataset import load_dataset, read_index, read_meta, sidecar_path, write_dataset
 from cwbp_planner.cli import build_parser, main
 
 _spec = importlib.util.spec_from_file_location(

@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 
 from cwbp_gym.dataset import load_dataset, plans_equal, read_failures
-from cwbp_planner.build import build_dataset, build_meta
-from cwbp_planner.executors import ProcessExecutor, RayExecutor, SerialExecutor
-from cwbp_planner.jobs import Target, describe_job_module, expand_jobs
+from cwbp_planner.build.driver import build_dataset, build_meta
+from cwbp_planner.build.executors import ProcessExecutor, RayExecutor, SerialExecutor
+from cwbp_planner.build.jobs import Target, describe_job_module, expand_jobs
 
 _spec = importlib.util.spec_from_file_location(
     "build_fake_job_exec", Path(__file__).with_name("build_fake_job.py")

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from cwbp_gym.dataset import read_index
-from cwbp_planner.jobs import Target, describe_job_module, expand_jobs
+from cwbp_planner.build.jobs import Target, describe_job_module, expand_jobs
 
 _spec = importlib.util.spec_from_file_location(
     "build_fake_job_resume", Path(__file__).with_name("build_fake_job.py")

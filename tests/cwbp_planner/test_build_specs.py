@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from cwbp_gym.errors import CwbpError, MissingDependencyError
-from cwbp_planner.executors import make_executor
-from cwbp_planner.jobs import (
+from cwbp_planner.build.executors import make_executor
+from cwbp_planner.build.jobs import (
     DEFAULT_JOB_FN,
     JobSpec,
     Target,

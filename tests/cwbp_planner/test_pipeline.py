@@ -15,8 +15,11 @@ import coal
 
 from cwbp_gym.errors import CwbpError
 from cwbp_gym.registry import list_sequences, load_sequence, load_testbed
-from cwbp_planner import benchmark, pipeline
-from cwbp_planner.jobs import registry_targets
+from cwbp_planner import pipeline
+from cwbp_planner.build.jobs import registry_targets
+from cwbp_planner.pipeline import baselines, benchmark
+from cwbp_planner.stage3 import polish
+from cwbp_planner.stage3 import testbed as stage3_testbed
 
 
 def test_configs_cover_table1_and_unknown_names_are_refused():
@@ -34,22 +37,72 @@ def test_configs_cover_table1_and_unknown_names_are_refused():
     assert not pipeline.pipeline_config("no-dyn-pass").stage3.dynamic_pass
     with pytest.raises(CwbpError, match="valid"):
         pipeline.pipeline_config("fastest")
-    # Every configuration plans Stage 3 with the same settings, up to its ablation.
+    # Every configuration plans Stage 3 with the shipped settings (the config's
+    # defaults), up to its ablation.
+    from cwbp_planner.stage3 import Stage3Config
+
     full = pipeline.pipeline_config("full").stage3
+    assert full == Stage3Config()
     for cfg in pipeline.PIPELINE_CONFIGS.values():
-        assert cfg.stage3_retry is None
-        assert cfg.stage3.line_search == "filter"
         assert dataclasses.replace(cfg.stage3, dynamic_pass=True) == full
 
 
-def test_retry_must_share_the_contact_model_and_the_better_attempt_is_kept():
+def test_job_config_round_trips_and_unknown_keys_are_refused(monkeypatch):
+    """`run_job` plans with the whole configuration of its spec, not just its name."""
+    import json
+
+    from cwbp_planner.build.jobs import expand_jobs, registry_targets
+    from cwbp_planner.pipeline import job
+
+    for cfg in pipeline.PIPELINE_CONFIGS.values():
+        assert pipeline.PipelineConfig.from_dict(cfg.to_dict()) == cfg
+    d = pipeline.pipeline_config("full").to_dict()
+    d["stage3"]["max_iter_pass1"] = 7
+    target = [t for t in registry_targets() if t.sequence == "hole_step_over"]
+    (spec,) = expand_jobs(target, trials=1, planner_config=d)
+    seen = {}
+    monkeypatch.setattr(job, "plan", lambda *a, spec=None: seen.update(cfg=a[4], spec=spec))
+    with pytest.raises(AttributeError):  # the fake plan returns None: no `.plan`
+        job.run_job(spec)
+    assert seen["cfg"].stage3.max_iter_pass1 == 7 and seen["spec"] is spec
+    d["stage3"]["max_iter_pass_1"] = d["stage3"].pop("max_iter_pass1")
+    with pytest.raises(CwbpError, match=r"max_iter_pass_1.*did you mean 'max_iter_pass1'"):
+        pipeline.PipelineConfig.from_dict(json.loads(json.dumps(d)))
+
+
+def test_a_plan_made_outside_the_build_has_the_builds_job_id():
+    """`plan` gives a plan the id ``build-dataset`` gives the same job, also when the
+    guides fail (no placeholder ids)."""
+    import importlib
+
+    from cwbp_gym.errors import PlanInfeasible
+    from cwbp_planner.build.jobs import JobSpec, expand_jobs, registry_targets
+
+    plan_module = importlib.import_module("cwbp_planner.pipeline.plan")
+
+    cfg = pipeline.pipeline_config("full")
+    target = [t for t in registry_targets() if t.sequence == "hole_step_over"]
+    (built,) = expand_jobs(target, trials=1, planner_config=cfg.to_dict())
+    seq = load_sequence("hole_step_over")
+    tb = load_testbed(seq.testbed)
+    ours = pipeline.job_spec(tb, seq, built.initial_base_xy, cfg)
+    assert ours == built and isinstance(ours, JobSpec)
+
+    def no_guide(*_):
+        raise PlanInfeasible("no guide")
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(plan_module, "build_guide", no_guide)
+        result = pipeline.plan(tb, seq, built.initial_base_xy, None, cfg)
+    assert result.report is None and not result.plan.feasibility.feasible
+    assert result.plan.job_id == built.job_id and result.plan.seed == built.seed
+
+
+def test_violation_orders_plans_and_gates_the_polish():
     import dataclasses
 
-    from cwbp_planner.feasibility import FeasibilityReport
     from cwbp_planner.stage3 import Stage3Config
-
-    with pytest.raises(CwbpError, match="contact gains"):
-        pipeline.PipelineConfig(stage3_retry=Stage3Config(contact_gains=(0.0, 50.0)))
+    from cwbp_planner.stage3.feasibility import FeasibilityReport
 
     def report(**kw) -> FeasibilityReport:
         base = dict(
@@ -67,33 +120,33 @@ def test_retry_must_share_the_contact_model_and_the_better_attempt_is_kept():
     ok = dataclasses.replace(report(), feasible=True)
     deep, shallow = report(max_penetration=0.08), report(max_penetration=0.03)
     gappy = report(dynamics_defect=0.5)  # 500x its tolerance: worse than 8 cm deep
-    order = sorted([gappy, deep, ok, shallow], key=pipeline._violation)
+    order = sorted([gappy, deep, ok, shallow], key=polish.violation)
     assert [id(r) for r in order] == [id(r) for r in (ok, shallow, deep, gappy)]
 
     # The polish takes near misses and collision-free plans with gaps, not deep ones.
     s3 = Stage3Config()
     near = report(dynamics_defect=5e-3, joint_position_violation=2e-3)
     deep_and_gappy = report(dynamics_defect=0.5, max_penetration=0.08)
-    assert [pipeline._wants_polish(r, s3) for r in (ok, near, gappy, deep_and_gappy)] == [
+    assert [polish.wants_polish(r, s3) for r in (ok, near, gappy, deep_and_gappy)] == [
         False,
         True,
         True,
         False,
     ]
-    assert pipeline._wants_polish(shallow, s3)  # 1.2x the accepted penetration
+    assert polish.wants_polish(shallow, s3)  # 1.2x the accepted penetration
     # Gappy and up to twice the accepted penetration deep: polished (the polish holds
     # its pairs to the accepted penetration); deeper: not.
-    assert pipeline._wants_polish(report(dynamics_defect=0.4, max_penetration=0.04), s3)
-    assert not pipeline._wants_polish(report(dynamics_defect=0.4, max_penetration=0.06), s3)
-    assert not pipeline._wants_polish(report(max_penetration=0.3), s3)  # 12x
-    assert not pipeline._wants_polish(near, dataclasses.replace(s3, polish_iters=0))
+    assert polish.wants_polish(report(dynamics_defect=0.4, max_penetration=0.04), s3)
+    assert not polish.wants_polish(report(dynamics_defect=0.4, max_penetration=0.06), s3)
+    assert not polish.wants_polish(report(max_penetration=0.3), s3)  # 12x
+    assert not polish.wants_polish(near, dataclasses.replace(s3, polish_iters=0))
 
 
 def test_stage3_phases_follow_the_sequence_and_move_start_contacts_with_the_spawn():
     seq = load_sequence("hole_step_over")
     tb = load_testbed(seq.testbed)
     shift = np.array([0.03, -0.02, 0.0])
-    phases = pipeline.stage3_phases(tb, seq, shift)
+    phases = stage3_testbed.stage3_phases(tb, seq, shift)
     assert [p.duration for p in phases] == [p.duration for p in seq.phases]
     for p, ref in zip(phases, seq.phases, strict=True):
         for c, r in zip(p.contacts, ref.contacts, strict=True):
@@ -108,7 +161,7 @@ def test_environment_obstacles_match_the_registry_geometry(testbed):
     request = coal.DistanceRequest()
     request.enable_signed_distance = True
     probe = coal.Sphere(1e-3)
-    for obs, env in zip(tb.obstacles, pipeline.environment_obstacles(tb), strict=True):
+    for obs, env in zip(tb.obstacles, stage3_testbed.environment_obstacles(tb), strict=True):
         centre = np.asarray(obs.vertices).mean(axis=0)  # inside the convex obstacle
         res = coal.DistanceResult()
         coal.distance(
@@ -127,7 +180,7 @@ def test_environment_obstacles_match_the_registry_geometry(testbed):
 def test_linear_guide_reaches_every_contact_target_at_phase_ends():
     seq = load_sequence("obstructed_left_step")
     tb = load_testbed(seq.testbed)
-    guide = pipeline.linear_guide(tb, seq, tb.start.base_xy)
+    guide = baselines.linear_guide(tb, seq, tb.start.base_xy)
     ends = np.cumsum([p.duration for p in seq.phases])
     for i, phase in enumerate(seq.phases[1:], start=1):
         for c in phase.contacts:

@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 
 from cwbp_gym.errors import CwbpError
-from cwbp_planner.executors import ProcessExecutor
-from cwbp_planner.jobs import Target, expand_jobs
+from cwbp_planner.build.executors import ProcessExecutor
+from cwbp_planner.build.jobs import Target, expand_jobs
 from cwbp_planner.threads import THREADS_ENV, available_cpus, solver_threads, threads_per_worker
 
 
@@ -65,7 +65,7 @@ spec = importlib.util.spec_from_file_location("fg", {path!r})
 fg = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(fg)
 from cwbp_planner.stage3 import RobotContext
-from cwbp_planner.stage3.solve import build_shooting_problem
+from cwbp_planner.stage3.csqp import build_shooting_problem
 ctx = RobotContext.build()
 problem = fg.problem(ctx, ik_collisions=False)
 ts = problem.knot_times(fg.CFG.dt)

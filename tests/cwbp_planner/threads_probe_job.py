@@ -6,7 +6,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from cwbp_planner.jobs import JobSpec
+from cwbp_planner.build.jobs import JobSpec
 from cwbp_planner.threads import THREADS_ENV
 
 PROBE_JOB = f"{Path(__file__).resolve()}:run_job"

@@ -27,9 +27,10 @@ def fault(path: Path, match: str, **kw) -> DatasetError:
 
 
 def copy(src: Path, name: str) -> Path:
+    """A copy of `src` without its sidecar: the edits below are then caught by the reader's
+    structural checks, not by the sha256 (which would catch any edit first)."""
     dst = src.with_name(name)
     shutil.copyfile(src, dst)
-    shutil.copyfile(sidecar_path(src), sidecar_path(dst))
     return dst
 
 
@@ -67,9 +68,9 @@ def test_flipped_byte(dataset_file: Path, plans) -> None:
         path = dataset_file.with_name(f"flip_{i}.h5")
         path.write_bytes(bytes(flipped))
         sidecar_path(path).write_text(sidecar.replace(dataset_file.name, path.name))
-        fault(path, "checksum mismatch", verify=True)
+        fault(path, "checksum mismatch")
         try:  # without the sha256: HDF5/Fletcher-32 checksums catch it, or the data is intact
-            ds = load_dataset(path, feasible=None)
+            ds = load_dataset(path, feasible=None, verify=False)
         except DatasetError as exc:
             assert str(path) in str(exc)
         else:
@@ -112,12 +113,14 @@ def test_missing_complete_flag(dataset_file: Path) -> None:
 def test_checksum_mismatch_and_missing_sidecar(dataset_file: Path) -> None:
     side = sidecar_path(dataset_file)
     side.write_text("0" * 64 + f"  {dataset_file.name}\n")
+    fault(dataset_file, "checksum mismatch")  # a sidecar is checked by default
     fault(dataset_file, "checksum mismatch", verify=True)
+    assert len(load_dataset(dataset_file, feasible=None, verify=False)) == 4  # opted out
     side.write_text("garbage\n")
     fault(dataset_file, "malformed", verify=True)
     side.unlink()
     fault(dataset_file, "no checksum sidecar", verify=True)
-    assert len(load_dataset(dataset_file, feasible=None)) == 4  # no verify asked: loads
+    assert len(load_dataset(dataset_file, feasible=None)) == 4  # no digest known: loads
 
 
 def test_index_that_disagrees_with_plans(dataset_file: Path) -> None:

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from cwbp_gym.dataset import merge_datasets, read_index, read_meta, write_dataset
-from cwbp_gym.errors import DatasetError
+from cwbp_gym.errors import DatasetError, IncompatibleDatasets
 
 
 def test_merge_dedupes_and_unites(tmp_path: Path, make_meta, make_plans) -> None:
@@ -28,10 +28,11 @@ def test_merge_dedupes_and_unites(tmp_path: Path, make_meta, make_plans) -> None
 def test_merge_refuses_conflicts(tmp_path: Path, make_meta, make_plans) -> None:
     a = write_dataset(tmp_path / "a.h5", make_meta("a-v1"), make_plans(1))
     b = write_dataset(tmp_path / "b.h5", make_meta("b-v1", robot_hash="robot-b"), make_plans(1))
-    with pytest.raises(DatasetError, match="conflicting robot model hashes"):
+    with pytest.raises(IncompatibleDatasets, match="conflicting robot model hashes"):
         merge_datasets([a, b], tmp_path / "m.h5")
     c_meta = dataclasses.replace(make_meta("c-v1"), testbed_hashes={"Hole": "f" * 64})
     c = write_dataset(tmp_path / "c.h5", c_meta, make_plans(1))
-    with pytest.raises(DatasetError, match="testbed 'Hole' has hash"):
+    with pytest.raises(IncompatibleDatasets, match="testbed 'Hole' has hash"):
         merge_datasets([a, c], tmp_path / "m.h5")
+    assert issubclass(IncompatibleDatasets, DatasetError)
     assert not (tmp_path / "m.h5").exists() and len(list(tmp_path.iterdir())) == 6

@@ -3,12 +3,13 @@ are cached atomically; local paths work wherever names do."""
 
 from __future__ import annotations
 
+import dataclasses
 import shutil
 from pathlib import Path
 
 import pytest
 
-from cwbp_gym.dataset import load_dataset, resolve, sha256_file
+from cwbp_gym.dataset import ResolvedDataset, load_dataset, resolve_dataset, sha256_file
 from cwbp_gym.dataset.registry import load_registry
 from cwbp_gym.errors import DatasetError, RegistryError
 
@@ -53,14 +54,15 @@ def test_local_entry_by_id_and_latest_name(tmp_path: Path, dataset_file: Path, m
         + _entry("demo", 2, shipped, key="path", value="datasets/demo-v2.h5"),
     )
     monkeypatch.setenv("CWBP_DATASET_REGISTRY", str(reg))
-    assert resolve("demo") == (shipped, sha256_file(shipped))
-    assert resolve("demo-v2")[0] == shipped
+    assert resolve_dataset("demo") == ResolvedDataset(shipped, sha256_file(shipped), "demo-v2")
+    assert resolve_dataset("demo-v2").path == shipped
     assert len(load_dataset("demo", feasible=None)) == 4
-    assert resolve(str(dataset_file)) == (dataset_file, None)  # a path is a path
+    digest = sha256_file(dataset_file)  # a path is a path; its sidecar gives the digest
+    assert resolve_dataset(str(dataset_file)) == ResolvedDataset(dataset_file, digest)
     with pytest.raises(DatasetError, match=r"published: \['demo-v1', 'demo-v2'\]"):
-        resolve("nothing")
+        resolve_dataset("nothing")
     with pytest.raises(DatasetError, match="not present and has no URL"):
-        resolve("demo-v1")
+        resolve_dataset("demo-v1")
     shipped.write_bytes(shipped.read_bytes()[:-1] + b"\0")  # tampered shipped file
     with pytest.raises(DatasetError, match="checksum mismatch"):
         load_dataset("demo-v2")
@@ -72,7 +74,7 @@ def test_download_is_verified_and_cached(
     url = dataset_file.as_uri()
     reg = _registry(tmp_path, _entry("remote", 1, dataset_file, key="url", value=url))
     monkeypatch.setenv("CWBP_DATASET_REGISTRY", str(reg))
-    path, digest = resolve("remote-v1")
+    path, digest, _ = dataclasses.astuple(resolve_dataset("remote-v1"))
     assert path == cache / "datasets" / "remote-v1.h5" and sha256_file(path) == digest
     dataset_file.unlink()  # second use comes from the cache
     assert len(load_dataset("remote", feasible=None)) == 4
@@ -89,9 +91,9 @@ def test_bad_downloads_leave_nothing_behind(
     )
     monkeypatch.setenv("CWBP_DATASET_REGISTRY", str(reg))
     with pytest.raises(DatasetError, match="does not match the registry"):
-        resolve("bad")
+        resolve_dataset("bad")
     with pytest.raises(DatasetError, match="download of gone-v1 failed"):
-        resolve("gone")
+        resolve_dataset("gone")
     assert list((cache / "datasets").iterdir()) == []
 
 

@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-import argparse
-
 import pytest
 
-from cwbp_gym import cli, cli_envs
+from cwbp_gym import cli
 
 
 def test_list(capsys) -> None:
@@ -15,11 +13,12 @@ def test_list(capsys) -> None:
     assert "G1ConfinedTrack-ObstructedHole-v0" in out and "cwbp-g1-v2" in out
 
 
-def test_register_adds_subcommands() -> None:
-    parser = argparse.ArgumentParser()
-    cli_envs.register(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(["replay", "--env", "G1ConfinedTrack-Hole-v0", "--plan", "2"])
-    assert args.plan == "2" and args.func is not None
+def test_subcommands_are_declared() -> None:
+    names = [c.name for c in cli.CLI.commands]
+    assert names == ["testbeds", "render-testbed", "list", "replay", "evaluate"]
+    args = cli.build_parser().parse_args(["replay", "--env", "G1ConfinedTrack-Hole-v0",
+                                          "--plan", "2"])  # fmt: skip
+    assert args.command == "replay" and args.plan == "2"
 
 
 def test_replay_writes_video_and_plot(dev_dataset, tmp_path, capsys) -> None:

@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 
 from cwbp_gym.dataset.synthetic import synthetic_layout, synthetic_plan
-from cwbp_gym.envs.reference import CONTACT_EES, build_reference
+from cwbp_gym.envs.reference import build_reference
 from cwbp_gym.envs.registration import DEFAULT_DATASET, ENV_IDS
 from cwbp_gym.errors import DatasetError
+from cwbp_gym.robot import END_EFFECTORS
 from cwbp_gym.robot.state import pin_to_mj_qpos
 from cwbp_gym.scenes import build_scene_model
 
@@ -75,7 +76,7 @@ def test_reference_resamples_the_plan() -> None:
     k, j = 1, 0  # t = 0.02 s: 60 % of the way from knot 0 to knot 1
     np.testing.assert_allclose(ref.qpos[k, 7:], 0.4 * plan.q[j, 7:] + 0.6 * plan.q[j + 1, 7:])
     np.testing.assert_allclose(np.linalg.norm(ref.qpos[:, 3:7], axis=1), 1.0)
-    for e, ee in enumerate(CONTACT_EES):  # forces held on the knot interval
+    for e, ee in enumerate(END_EFFECTORS):  # forces held on the knot interval
         np.testing.assert_array_equal(ref.force[k, e], plan.contact_forces[ee][j, :3])
     np.testing.assert_array_equal(ref.active, plan.active_contacts[ref.phase])
     np.testing.assert_array_equal(ref.lookahead[:, 28:32], ref.active[np.minimum(

@@ -1,4 +1,4 @@
-"""The batched interior-point SOCP solver and its Newton polish, against Clarabel."""
+"""The batched interior-point SOCP solver and its Newton refinement, against Clarabel."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import scipy.sparse as sp
 
 from cwbp_planner.collision import CollisionError
 from cwbp_planner.collision.conic import conic_rows, socp_proximity
-from cwbp_planner.collision.polish import polish
+from cwbp_planner.collision.newton import newton_refine
 from cwbp_planner.collision.socp import _Cone, solve_socp
 
 N_LP, N_SOC, N_VAR = 4, 3, 5
@@ -56,12 +56,12 @@ def test_interior_point_matches_clarabel() -> None:
     for k in range(g.shape[0]):
         obj, x = _clarabel(c, g[k], h[k])
         assert c @ sol.z[k] == pytest.approx(obj, rel=1e-8, abs=1e-8)
-        np.testing.assert_allclose(sol.z[k], x, atol=1e-4)  # primal to ~√gap before polish
-    polished, good = polish(c, g, h, N_LP, N_SOC, sol)
+        np.testing.assert_allclose(sol.z[k], x, atol=1e-4)  # primal to ~√gap before the refinement
+    refined, good = newton_refine(c, g, h, N_LP, N_SOC, sol)
     assert good.mean() > 0.9
-    rd = np.einsum("nmi,nm->ni", g, polished.lam) + c
+    rd = np.einsum("nmi,nm->ni", g, refined.lam) + c
     assert np.abs(rd[good]).max() < 1e-11
-    gap = np.sum(polished.s * polished.lam, axis=1)
+    gap = np.sum(refined.s * refined.lam, axis=1)
     assert np.abs(gap[good]).max() < 1e-11
 
 

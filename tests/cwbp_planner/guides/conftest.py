@@ -7,8 +7,8 @@ from collections.abc import Callable
 import pytest
 
 from cwbp_gym.registry import load_sequence, load_testbed
-from cwbp_planner.guide import KinematicGuide
-from cwbp_planner.guides import GuideConfig, plan_guide
+from cwbp_planner.guides.solve import GuideConfig, plan_guide
+from cwbp_planner.guides.types import KinematicGuide
 
 #: One sequence per testbed for CI (two where Stage 2 has work to do); all in slow tests.
 CI_SEQUENCES = ("hole_step_on", "obstructed_right_step", "tilted_stairs_opposing_hand_foot")

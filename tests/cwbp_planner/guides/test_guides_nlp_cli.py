@@ -1,4 +1,4 @@
-"""Constraint screening (cwbp_planner.nlp) and the ``cwbp-planner guide`` subcommand."""
+"""Constraint screening (cwbp_planner.guides.nlp) and the ``cwbp-planner guide`` subcommand."""
 
 from __future__ import annotations
 
@@ -8,10 +8,10 @@ import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
-from cwbp_planner import nlp
 from cwbp_planner.cli import main
-from cwbp_planner.guide import KinematicGuide
-from cwbp_planner.stage1 import GuideConfig
+from cwbp_planner.guides import nlp
+from cwbp_planner.guides.stage1 import GuideConfig
+from cwbp_planner.guides.types import KinematicGuide
 
 
 def _toy(seed: int = 0) -> tuple[nlp.NLP, np.ndarray, np.ndarray]:

@@ -8,10 +8,16 @@ import pinocchio as pin
 from cwbp_gym.registry import load_testbed
 from cwbp_gym.registry.types import FreeRegion
 from cwbp_gym.robot import g1
-from cwbp_planner.grid import region_path
-from cwbp_planner.reachability import REACH_FRAMES, reachable_sets
-from cwbp_planner.regions import Polytope, blocked_faces, frame_polytopes, pad_region, project
-from cwbp_planner.schedule import start_pose
+from cwbp_planner.guides.grid import region_path
+from cwbp_planner.guides.reachability import REACH_FRAMES, reachable_sets
+from cwbp_planner.guides.regions import (
+    Polytope,
+    blocked_faces,
+    frame_polytopes,
+    pad_region,
+    project,
+)
+from cwbp_planner.guides.schedule import start_pose
 
 
 def _box(lo, hi, name="r") -> FreeRegion:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 from cwbp_gym.registry import load_sequence, load_testbed
-from cwbp_planner.guides import check_guide
+from cwbp_planner.guides.solve import check_guide
 
 pytestmark = pytest.mark.slow
 

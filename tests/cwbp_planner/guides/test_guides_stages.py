@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from cwbp_planner.guides import check_guide
-from cwbp_planner.schedule import frame_schedules
-from cwbp_planner.stage1 import FRAMES
+from cwbp_planner.guides.schedule import frame_schedules
+from cwbp_planner.guides.solve import check_guide
+from cwbp_planner.guides.stage1 import FRAMES
 
 TOL = 1e-6  # [m] region / reach violation accepted (IPOPT relaxes bounds by ~1e-8)
 

@@ -6,7 +6,7 @@ import pytest
 
 from cwbp_gym.errors import PlanInfeasible
 from cwbp_gym.registry import load_sequence, load_testbed
-from cwbp_planner.guides import GuideConfig, check_guide, plan_guide, proxy_alpha
+from cwbp_planner.guides.solve import GuideConfig, check_guide, plan_guide, proxy_alpha
 
 
 def test_stage2_repairs_stage1_self_collisions(plan) -> None:

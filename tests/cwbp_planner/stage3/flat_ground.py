@@ -10,9 +10,9 @@ import numpy as np
 import pinocchio as pin
 
 from cwbp_gym.robot import g1
-from cwbp_planner.initialisation import schedule_reference
-from cwbp_planner.pipeline import ik_collisions as ik_collisions_of
 from cwbp_planner.stage3 import Stage3Config, Stage3Phase, Stage3Problem, SurfaceContact
+from cwbp_planner.stage3.reference import schedule_reference
+from cwbp_planner.stage3.testbed import ik_collisions as ik_collisions_of
 
 SWING = 1.0  # [s] per phase
 LIFT = 0.08  # [m] swing-foot height
@@ -65,8 +65,12 @@ def problem(ctx, *, palm_shift: float = 0.0, ik_collisions: bool = True) -> Stag
 
 
 # Tight QPs and enough SQP iterations to converge on this small problem (the defaults
-# trade QP accuracy for speed on long plans).
+# trade QP accuracy for speed on long plans); the merit line search, the balanced seed
+# and the early stop, under which it converges (the filter stalls here at KKT 0.1).
 CFG = Stage3Config(
+    line_search="merit",
+    seed="balanced",
+    early_stop_every=10,
     self_collision=False,
     environment_collision=False,
     max_qp_iters=200,

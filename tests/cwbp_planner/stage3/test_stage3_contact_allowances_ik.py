@@ -11,8 +11,6 @@ pytest.importorskip("crocoddyl")
 
 from cwbp_gym.registry import load_testbed  # noqa: E402
 from cwbp_gym.robot import g1  # noqa: E402
-from cwbp_planner.initialisation import IKCollisions, IKTask, solve_ik  # noqa: E402
-from cwbp_planner.pipeline import environment_obstacles  # noqa: E402
 from cwbp_planner.stage3 import RobotContext, Stage3Phase, SurfaceContact  # noqa: E402
 from cwbp_planner.stage3.collision_residual import distances_and_jacobians  # noqa: E402
 from cwbp_planner.stage3.problem import (  # noqa: E402
@@ -20,6 +18,8 @@ from cwbp_planner.stage3.problem import (  # noqa: E402
     contact_depth,
     pair_allowances,
 )
+from cwbp_planner.stage3.reference import IKCollisions, IKTask, solve_ik  # noqa: E402
+from cwbp_planner.stage3.testbed import environment_obstacles  # noqa: E402
 
 
 @pytest.fixture(scope="module")

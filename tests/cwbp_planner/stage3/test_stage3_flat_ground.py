@@ -13,11 +13,11 @@ crocoddyl = pytest.importorskip("crocoddyl")
 pytest.importorskip("mim_solvers")
 
 from cwbp_gym.robot import g1  # noqa: E402
-from cwbp_planner.feasibility import CONE_TOL, check_plan  # noqa: E402
 from cwbp_planner.stage3 import (  # noqa: E402
     solve_stage3,
 )
 from cwbp_planner.stage3.collision_residual import ResidualModelCollisionDistances  # noqa: E402
+from cwbp_planner.stage3.feasibility import CONE_TOL, check_plan  # noqa: E402
 
 
 @pytest.mark.parametrize("friction", ["hard", "barrier"])
@@ -96,18 +96,17 @@ def test_pass_two_reduces_penetration_of_pass_one(ctx, flat):
 
 
 def test_polish_makes_a_stopped_early_plan_feasible(ctx, flat):
-    from cwbp_planner.pipeline import _check, _violation
-    from cwbp_planner.stage3.solve import polish_stage3
+    from cwbp_planner.stage3.polish import check_result, polish_stage3, violation
 
     problem = flat.problem(ctx)
     cfg = dataclasses.replace(flat.CFG, max_iter_pass1=6, max_qp_iters=50, eps_abs=1e-3)
     early = solve_stage3(problem, cfg, ctx)
-    before = _check(ctx, problem, early, cfg)
+    before = check_result(ctx, problem, early, cfg)
     assert not before.feasible and before.dynamics_defect > 1e-2  # stopped far from converged
     polished = polish_stage3(problem, cfg, ctx, early)
-    after = _check(ctx, problem, polished, cfg)
+    after = check_result(ctx, problem, polished, cfg)
     assert after.feasible, after.reason
-    assert _violation(after) < _violation(before)
+    assert violation(after) < violation(before)
     assert set(polished.passes) == {"pass1", "polish"} and polished.passes["polish"].iterations
     assert polished.forces.keys() == early.forces.keys()
 
@@ -137,16 +136,12 @@ def test_one_pair_collision_residual_fills_its_jacobian(ctx):
 def test_active_set_round_adds_the_pairs_pass_two_missed(ctx, flat):
     """A pass 2 that left a colliding pair unconstrained (here: none constrained, the
     palm in the torso) is solved again from pass 1 with the pairs near its plan."""
-    from cwbp_planner.stage3.solve import (
-        PassStats,
-        _active_set_round,
-        _pass2_config,
-        active_collision_pairs,
-    )
+    from cwbp_planner.stage3.collision_pass import active_collision_pairs, active_set_round
+    from cwbp_planner.stage3.csqp import PassStats, pass2_config
 
     problem = flat.problem(ctx, palm_shift=0.11, ik_collisions=False)
     cfg = dataclasses.replace(flat.CFG, friction="hard", self_collision=True, max_iter_pass2=40)
-    cfg2 = _pass2_config(cfg)
+    cfg2 = pass2_config(cfg)
     pass1 = solve_stage3(problem, dataclasses.replace(cfg, self_collision=False), ctx)
     before = check_plan(
         ctx, problem, pass1.t, pass1.xs, pass1.us, kd=cfg.contact_gains[1], dt=cfg.dt
@@ -155,7 +150,7 @@ def test_active_set_round_adds_the_pairs_pass_two_missed(ctx, flat):
     ts, start = pass1.t, (list(pass1.xs), list(pass1.us))
     blind = PassStats(gap_norm=1e-6, constraint_norm=1e-6)  # consistent, nothing constrained
     passes: dict[str, PassStats] = {}
-    out = _active_set_round(
+    out = active_set_round(
         ctx, cfg, cfg2, problem, ts, start, blind, pass1.xs, [[] for _ in ts], 1, passes, 1
     )
     assert out is not None and blind.rejected and not passes["pass2_active_set"].rejected
@@ -167,14 +162,15 @@ def test_active_set_round_adds_the_pairs_pass_two_missed(ctx, flat):
     assert after.max_penetration < 0.5 * before.max_penetration
     assert after.dynamics_defect < 1e-2
     # Nothing missed any more: no second round.
-    again = _active_set_round(ctx, cfg, cfg2, problem, ts, start, st, xs, active, 1, {}, 2)
+    again = active_set_round(ctx, cfg, cfg2, problem, ts, start, st, xs, active, 1, {}, 2)
     assert again is None
 
 
 def test_pass_one_replaces_a_gappy_pass_two_only_when_it_collides(ctx, flat):
     """A pass 2 left far from consistent falls back to pass 1 unless it is collision-free
     (the polish closes gaps, not penetrations); a consistent one is always kept."""
-    from cwbp_planner.stage3.solve import PassStats, _falls_back_to_pass1
+    from cwbp_planner.stage3.collision_pass import falls_back_to_pass1
+    from cwbp_planner.stage3.csqp import PassStats
 
     cfg = dataclasses.replace(flat.CFG, friction="hard", self_collision=True)
     colliding = flat.problem(ctx, palm_shift=0.11, ik_collisions=False)
@@ -189,6 +185,6 @@ def test_pass_one_replaces_a_gappy_pass_two_only_when_it_collides(ctx, flat):
         none = [[] for _ in plan.t]  # the pairs near its own plan are found anyway
         gappy, consistent = PassStats(gap_norm=50.0), PassStats(gap_norm=1e-4)
         args = (ctx, cfg, problem, plan.t)
-        assert _falls_back_to_pass1(*args, gappy, 1e-6, plan.xs, none) == collides
-        assert not _falls_back_to_pass1(*args, consistent, 1e-6, plan.xs, none)
-        assert not _falls_back_to_pass1(*args, gappy, 1.0, plan.xs, none)  # gaps within 100x
+        assert falls_back_to_pass1(*args, gappy, 1e-6, plan.xs, none) == collides
+        assert not falls_back_to_pass1(*args, consistent, 1e-6, plan.xs, none)
+        assert not falls_back_to_pass1(*args, gappy, 1.0, plan.xs, none)  # gaps within 100x

@@ -15,14 +15,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cwbp_planner.pipeline import _check, _polish, _wants_polish
-from cwbp_planner.stage3 import solve_stage3
-from cwbp_planner.stage3.config import FILTER_SETTINGS
+from cwbp_planner.stage3 import Stage3Config, solve_stage3
+from cwbp_planner.stage3.polish import check_result, polish_plan, wants_polish
 
 GOLDEN = Path(__file__).parents[1] / "golden" / "stage3_flat_ground.npz"
 #: Short iteration budgets keep the test at seconds; the shipped settings otherwise.
 SETTINGS = dataclasses.replace(
-    FILTER_SETTINGS, max_iter_pass1=20, max_iter_pass2=10, collision_round_iters=4,
+    Stage3Config(), max_iter_pass1=20, max_iter_pass2=10, collision_round_iters=4,
     polish_iters=10,
 )  # fmt: skip
 
@@ -30,10 +29,10 @@ SETTINGS = dataclasses.replace(
 def _arrays(ctx, flat) -> dict[str, np.ndarray]:
     problem = flat.problem(ctx, palm_shift=0.11)
     result = solve_stage3(problem, SETTINGS, ctx)
-    report = _check(ctx, problem, result, SETTINGS)
-    polished = _wants_polish(report, SETTINGS)
+    report = check_result(ctx, problem, result, SETTINGS)
+    polished = wants_polish(report, SETTINGS)
     if polished:
-        result, report = _polish(ctx, problem, SETTINGS, result, report)
+        result, report = polish_plan(ctx, problem, SETTINGS, result, report)
     out = {"t": result.t, "xs": result.xs, "us": result.us, "polished": np.array(polished)}
     out |= {f"force_{k}": v for k, v in result.forces.items()}
     out |= {f"iter_{k}": np.array(s.iterations) for k, s in result.passes.items()}

@@ -1,4 +1,4 @@
-"""`solve._run`: the chunked CSQP driver (iteration budget in chunks, retried calls)."""
+"""`csqp.run_csqp`: the chunked CSQP driver (iteration budget in chunks, retried calls)."""
 
 from __future__ import annotations
 
@@ -10,13 +10,13 @@ pytest.importorskip("crocoddyl")
 pytest.importorskip("mim_solvers")
 
 from cwbp_planner.stage3.config import Stage3Config
-from cwbp_planner.stage3.solve import PassStats, _run
+from cwbp_planner.stage3.csqp import PassStats, run_csqp
 
 
 class FakeSolver:
     """Stands in for `mim_solvers.SolverCSQP`: ``steps[i]`` iterations accepted by the
     i-th ``solve`` call (0 = the line search rejected the first step); the gaps stay
-    above the early-stop threshold, so only the budget and the time cap end `_run`."""
+    above the early-stop threshold, so only the budget and the time cap end `run_csqp`."""
 
     def __init__(self, steps: list[int]):
         self.steps, self.calls = steps, 0
@@ -40,7 +40,7 @@ def test_run_calls_again_after_a_call_that_accepts_no_step():
     # and rho), which is what lets a rejected first step pass later.
     solver = FakeSolver([10, 0, 0, 10])
     stats = PassStats()
-    _run(solver, [0.0], [0.0], 30, stats, CFG)
+    run_csqp(solver, [0.0], [0.0], 30, stats, CFG)
     assert solver.calls == 5  # 10, 0, 0, 10, 10
     assert stats.iterations == 30
     assert not stats.converged
@@ -49,7 +49,7 @@ def test_run_calls_again_after_a_call_that_accepts_no_step():
 def test_run_spends_the_budget_in_chunks_while_steps_are_accepted():
     solver = FakeSolver([10])
     stats = PassStats()
-    _run(solver, [0.0], [0.0], 35, stats, CFG)
+    run_csqp(solver, [0.0], [0.0], 35, stats, CFG)
     assert solver.calls == 4  # 10 + 10 + 10 + 5
     assert stats.iterations == 35
 
@@ -57,6 +57,6 @@ def test_run_spends_the_budget_in_chunks_while_steps_are_accepted():
 def test_run_without_early_stop_calls_the_solver_once():
     solver = FakeSolver([0])
     stats = PassStats()
-    _run(solver, [0.0], [0.0], 60, stats, CFG, early_stop=False)
+    run_csqp(solver, [0.0], [0.0], 60, stats, CFG, early_stop=False)
     assert solver.calls == 1
     assert stats.iterations == 0

@@ -11,7 +11,6 @@ crocoddyl = pytest.importorskip("crocoddyl")
 pytest.importorskip("proxsuite")
 
 from cwbp_gym.robot import g1  # noqa: E402
-from cwbp_planner.initialisation import interpolated_reference  # noqa: E402
 from cwbp_planner.stage3 import (  # noqa: E402
     RobotContext,
     Stage3Config,
@@ -19,8 +18,9 @@ from cwbp_planner.stage3 import (  # noqa: E402
     Stage3Problem,
     SurfaceContact,
 )
+from cwbp_planner.stage3.csqp import build_shooting_problem  # noqa: E402
+from cwbp_planner.stage3.reference import interpolated_reference  # noqa: E402
 from cwbp_planner.stage3.seed import _cone, balanced_controls  # noqa: E402
-from cwbp_planner.stage3.solve import build_shooting_problem  # noqa: E402
 
 
 @pytest.fixture(scope="module")

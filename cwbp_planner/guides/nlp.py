@@ -24,7 +24,7 @@ import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
-from cwbp_planner.guide import SolveStats
+from cwbp_planner.guides.types import SolveStats
 
 
 @dataclass

@@ -1,4 +1,4 @@
-"""Newton polishing of interior-point solutions on their identified active set.
+"""Newton refinement of interior-point solutions on their identified active set.
 
 Where a contact is curved, the objective α is flat to second order along the contact's
 tangent plane, so an interior-point iterate with duality gap ``ε`` has contact point and
@@ -9,16 +9,16 @@ started from the IPM point, converge quadratically to rounding.
 With ``s(z) = h - G z``: an LP row is active if ``λ_j > s_j``; a 4-D cone block is active if
 ``λ_0 > s_0 - ‖s_1‖`` (its ``s`` then lies on the boundary and ``λ = t J s``, ``J =
 diag(1, -1, -1, -1)``, ``t ≥ 0``; the proximity problems never put a block at the apex, as
-``α > 0``, and a general problem that does is left unpolished). Unknowns
+``α > 0``, and a general problem that does is left unrefined). Unknowns
 ``(z, t, λ_lp)``; equations
 
     Σ_k t_k G_kᵀ J s_k + G_lpᵀ λ_lp + c = 0,   ½ s_kᵀ J s_k = 0 (active k),  s_j = 0 (active j)
 
 and ``t_k = 0`` / ``λ_j = 0`` for inactive ones. Where the multipliers are not unique (a
 polytope vertex shared by more than three faces, parallel faces) the system is
-rank-deficient but consistent: problems that LU-based Newton steps do not polish are
+rank-deficient but consistent: problems that LU-based Newton steps do not refine are
 retried with minimum-norm steps (normal equations with a 1e-13 relative
-Levenberg-Marquardt term, the pseudo-inverse step to rounding). A polished
+Levenberg-Marquardt term, the pseudo-inverse step to rounding). A refined
 solution is kept only if the residual falls below ``1e-12 (1 + max |λ|)`` with
 ``t, λ ≥ -1e-9`` and the inactive rows feasible to 1e-9; else the IPM solution stands
 (e.g. a contact feature about to change).
@@ -30,14 +30,14 @@ import numpy as np
 
 from cwbp_planner.collision.socp import SocpSolution
 
-__all__ = ["polish"]
+__all__ = ["newton_refine"]
 
 _JN = np.array([1.0, -1.0, -1.0, -1.0])
 _FEAS_TOL = 1e-9  # slack allowed on inactive rows and on the multipliers' signs
 
 
 def _jacobian(t, g_q, jsg, g_lp, act_q, act_lp) -> np.ndarray:
-    """Jacobian (N, n + k + l, n + k + l) of the polishing system in ``(z, t, λ_lp)``."""
+    """Jacobian (N, n + k + l, n + k + l) of the refinement system in ``(z, t, λ_lp)``."""
     nb, n_soc, _, n = g_q.shape
     n_lp = g_lp.shape[1]
     jac = np.zeros((nb, n + n_soc + n_lp, n + n_soc + n_lp))
@@ -113,7 +113,7 @@ def _newton(c, G, h, n_lp, n_soc, sol, steps, tol, regularised):
     return z, s, lam, good
 
 
-def polish(
+def newton_refine(
     c: np.ndarray,
     G: np.ndarray,
     h: np.ndarray,
@@ -124,8 +124,8 @@ def polish(
     steps: int = 4,
     tol: float = 1e-12,
 ) -> tuple[SocpSolution, np.ndarray]:
-    """Polish ``sol`` of `cwbp_planner.collision.socp.solve_socp`; returns it and a mask (N,)
-    of the polished problems (the others keep the IPM solution)."""
+    """Refine ``sol`` of `cwbp_planner.collision.socp.solve_socp`; returns it and a mask (N,)
+    of the refined problems (the others keep the IPM solution)."""
     z, s, lam = sol.z.copy(), sol.s.copy(), sol.lam.copy()
     good = np.zeros(G.shape[0], dtype=bool)
     todo = np.arange(G.shape[0])

@@ -7,7 +7,7 @@
    residual (video + tracking-error plot) and evaluate the zero-residual policy;
 4. print where everything went.
 
-``python -m cwbp_planner.main_job --out out/main``
+``python -m cwbp_main --out out/main``
 """
 
 from __future__ import annotations
@@ -43,10 +43,10 @@ def main(argv: list[str] | None = None) -> int:
     from cwbp_gym.errors import CwbpError
     from cwbp_gym.registry import load_testbed
     from cwbp_gym.scenes import render_testbed
+    from cwbp_planner.build.jobs import registry_targets
     from cwbp_planner.cli import main as planner_cli
-    from cwbp_planner.guide import KinematicGuide
-    from cwbp_planner.guide_plot import plot_guide
-    from cwbp_planner.jobs import registry_targets
+    from cwbp_planner.guides.plot import plot_guide
+    from cwbp_planner.guides.types import KinematicGuide
 
     t0 = _step(f"render {TESTBED} with the {SEQUENCE} contact targets")
     try:
@@ -96,8 +96,8 @@ def main(argv: list[str] | None = None) -> int:
         plot_guide(load_testbed(TESTBED), guide, out / "guide.png", title=f"{SEQUENCE} guide")
 
     _step(f"replay the plan in {ENV_ID} with zero residual")
-    from cwbp_gym.cli_envs import replay
     from cwbp_gym.evaluate import evaluate
+    from cwbp_gym.replay import replay
 
     data = load_dataset(dataset, feasible=None)
     video, plot = replay(

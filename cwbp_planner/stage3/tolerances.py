@@ -1,5 +1,5 @@
 """Feasibility tolerances of a plan (the issue's acceptance test), shared by the
-independent check (`cwbp_planner.feasibility`) and ``cwbp-planner validate``."""
+independent check (`cwbp_planner.stage3.feasibility`) and ``cwbp-planner validate``."""
 
 DEFECT_TOL = 1e-3  # dynamics defect ‖x_{k+1} ⊖ f(x_k, u_k)‖∞
 LIMIT_TOL = 1e-3  # [rad], [rad/s], [N m]

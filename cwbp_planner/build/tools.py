@@ -17,11 +17,19 @@ from pathlib import Path
 
 import numpy as np
 
-from cwbp_gym.dataset import DatasetMeta, Plan, iter_plans, read_failures, read_index, read_meta
-from cwbp_gym.dataset.checksum import sidecar_path, verify_checksum
+from cwbp_gym.dataset import (
+    DatasetMeta,
+    Plan,
+    iter_plans,
+    read_failures,
+    read_index,
+    read_meta,
+    sidecar_path,
+    verify_checksum,
+)
 from cwbp_gym.errors import CwbpError, DatasetError
-from cwbp_planner.jobs import load_callable
-from cwbp_planner.tolerances import CONE_TOL
+from cwbp_planner.build.jobs import load_callable
+from cwbp_planner.stage3.tolerances import CONE_TOL
 
 __all__ = ["DEFAULT_DYNAMICS_HOOK", "ValidationReport", "info_table", "recompute", "validate"]
 

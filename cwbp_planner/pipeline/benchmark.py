@@ -7,7 +7,7 @@ writes ``table1.md`` (the paper's layout), ``table1.json`` (every trial) and
 ``fig5_margins.png`` (joint-limit margins and minimum signed distances over time across
 the feasible trials of each sequence).
 
-Success = the independent feasibility check of `cwbp_planner.feasibility` passes.
+Success = the independent feasibility check of `cwbp_planner.stage3.feasibility` passes.
 Initial base positions are drawn uniformly (seeded) from the testbed's spawn domain.
 """
 
@@ -28,7 +28,7 @@ from tqdm import tqdm
 
 from cwbp_gym.errors import CwbpError
 from cwbp_gym.registry import list_sequences, load_sequence, load_testbed
-from cwbp_planner.jobs import load_callable
+from cwbp_planner.build.jobs import load_callable
 from cwbp_planner.threads import THREADS_ENV, threads_per_worker
 
 #: The paper's Table I (success out of 10, mean (std) solve time [s]); REFERENCE.md.
@@ -205,7 +205,7 @@ def _run_in_processes(
     jobs: list[tuple],
     workers: int,
     record: Callable[[Trial], None],
-    trial_fn: str = "cwbp_planner.benchmark:run_trial",
+    trial_fn: str = "cwbp_planner.pipeline.benchmark:run_trial",
 ) -> None:
     """Each trial ``trial_fn(config, sequence, base_xy)`` in its own spawned process,
     ``workers`` at a time, each with its share of the CPUs as solver threads. A process

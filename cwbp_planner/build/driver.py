@@ -21,13 +21,19 @@ from pathlib import Path
 from tqdm import tqdm
 
 import cwbp_gym
-from cwbp_gym.dataset import DatasetMeta, DatasetWriter, merge_datasets, read_index, read_meta
-from cwbp_gym.dataset.checksum import sidecar_path
-from cwbp_gym.dataset.merge import check_compatible
-from cwbp_gym.dataset.meta import NAME_PATTERN, git_revision
-from cwbp_gym.errors import CwbpError, DatasetError
-from cwbp_planner.executors import Outcome, ProcessExecutor, RayExecutor, SerialExecutor
-from cwbp_planner.jobs import JobSpec, PlannerDescription, Target, stamp
+from cwbp_gym.dataset import (
+    DATASET_NAME_PATTERN,
+    DatasetMeta,
+    DatasetWriter,
+    check_compatible,
+    git_revision,
+    merge_datasets,
+    read_index,
+    read_meta,
+)
+from cwbp_gym.errors import CwbpError, DatasetError, IncompatibleDatasets
+from cwbp_planner.build.executors import Outcome, ProcessExecutor, RayExecutor, SerialExecutor
+from cwbp_planner.build.jobs import JobSpec, PlannerDescription, Target, stamp
 
 __all__ = ["BuildReport", "build_dataset", "build_meta", "dataset_name_for", "journal_dir"]
 
@@ -53,7 +59,7 @@ def journal_dir(out: Path) -> Path:
 
 def dataset_name_for(out: Path) -> str:
     """``datasets/cwbp-g1-v1.h5`` -> ``cwbp-g1-v1`` (CwbpError if the stem is not name-vN)."""
-    if not NAME_PATTERN.match(out.stem):
+    if not DATASET_NAME_PATTERN.match(out.stem):
         raise CwbpError(
             f"cannot take a dataset name from {out.name!r}: "
             "name the file like 'cwbp-g1-v1.h5' or pass --name"
@@ -85,12 +91,12 @@ def _scan_journal(parts: Path, meta: DatasetMeta) -> set[str]:
             try:
                 check_compatible([("this build", meta), (str(p), read_meta(p))])
                 done.add(p.stem)
+            except IncompatibleDatasets as exc:
+                raise CwbpError(
+                    f"{parts} was made by another planner or robot model: "
+                    f"{exc}; pass --overwrite to discard it"
+                ) from None
             except DatasetError as exc:
-                if "cannot merge" in str(exc):
-                    raise CwbpError(
-                        f"{parts} was made by another planner or robot model: "
-                        f"{exc}; pass --overwrite to discard it"
-                    ) from None
                 print(f"warning: dropping unreadable journal entry: {exc}", file=sys.stderr)
                 p.unlink()
     return done
@@ -146,7 +152,7 @@ def _prepare(
     done = _scan_journal(parts, meta)
     keep_out = resume and out.exists()
     if keep_out:
-        old = read_meta(out, verify=sidecar_path(out).exists())
+        old = read_meta(out)
         try:
             check_compatible([(str(out), old), ("this build", meta)])
         except DatasetError as exc:

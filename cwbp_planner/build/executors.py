@@ -27,7 +27,7 @@ from typing import Any
 
 from cwbp_gym.dataset import Plan
 from cwbp_gym.errors import CwbpError, MissingDependencyError
-from cwbp_planner.jobs import JobSpec, load_callable
+from cwbp_planner.build.jobs import JobSpec, load_callable
 from cwbp_planner.threads import THREADS_ENV, threads_per_worker
 
 __all__ = ["Outcome", "ProcessExecutor", "RayExecutor", "SerialExecutor", "make_executor"]

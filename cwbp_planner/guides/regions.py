@@ -1,5 +1,5 @@
 """Free-space regions for Stages 1-2: padding by link radii (paper §IV-A), Chebyshev centres
-and projection; the region search is in `cwbp_planner.grid`.
+and projection; the region search is in `cwbp_planner.guides.grid`.
 
 **Padding.** A frame carries a ball of radius ``FRAME_PADDING[frame]``; a region face is
 moved inwards by that radius when a ball centred in the (so far padded) region could

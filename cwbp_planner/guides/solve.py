@@ -15,12 +15,12 @@ import numpy as np
 
 from cwbp_gym.registry import Sequence, Testbed
 from cwbp_planner.collision import PairSet
-from cwbp_planner.guide import KinematicGuide, SolveStats
-from cwbp_planner.reachability import reachable_sets
-from cwbp_planner.regions import frame_polytopes
-from cwbp_planner.schedule import frame_schedules
-from cwbp_planner.stage1 import GuideConfig, build_stage1, solve_stage1
-from cwbp_planner.stage2 import proxies, solve_stage2, yaw_matrix
+from cwbp_planner.guides.reachability import reachable_sets
+from cwbp_planner.guides.regions import frame_polytopes
+from cwbp_planner.guides.schedule import frame_schedules
+from cwbp_planner.guides.stage1 import GuideConfig, build_stage1, solve_stage1
+from cwbp_planner.guides.stage2 import proxies, solve_stage2, yaw_matrix
+from cwbp_planner.guides.types import KinematicGuide, SolveStats
 
 __all__ = ["GuideConfig", "GuideReport", "check_guide", "plan_guide", "proxy_alpha"]
 

@@ -2,14 +2,14 @@
 of the planning frames (torso, palms, knees, feet), solved with CasADi/IPOPT.
 
 Every frame's path is a chain of degree-7 Bezier segments on a time grid shared by all
-frames (`cwbp_planner.grid`); contacts, holds, goals, rest at contacts, departure and
+frames (`cwbp_planner.guides.grid`); contacts, holds, goals, rest at contacts, departure and
 approach along surface normals and C2 continuity are built into the chains
-(`cwbp_planner.chains`). Inequalities, all screened (`cwbp_planner.nlp`):
+(`cwbp_planner.guides.chains`). Inequalities, all screened (`cwbp_planner.guides.nlp`):
 
 * ``region``: every control point of a moving frame inside its segment's padded free
   region (the convex-hull property keeps the whole curve there);
 * ``reach``: ``H (p_frame − p_torso) ≤ h`` at every control point
-  (`cwbp_planner.reachability`).
+  (`cwbp_planner.guides.reachability`).
 
 Cost ``w1 · path_len_dynamics + w2 · RigL``: per moving segment of duration T [s] the
 velocity energy ``d Σ|ΔP|² / T`` plus ``accel_weight · Σ|Δ²P|² / T³`` (a smooth path
@@ -28,23 +28,17 @@ import scipy.sparse as sp
 
 from cwbp_gym.errors import PlanInfeasible
 from cwbp_gym.registry import Sequence, Testbed
-from cwbp_planner import nlp
-from cwbp_planner.chains import DEGREE, Chains, build_chains
-from cwbp_planner.grid import SegmentGrid, build_grid
-from cwbp_planner.guide import KinematicGuide
-from cwbp_planner.reachability import reachable_sets
-from cwbp_planner.regions import Polytope, frame_polytopes, project
-from cwbp_planner.schedule import FrameSchedule, frame_schedules
+from cwbp_gym.robot import PLANNING_FRAME_NAMES
+from cwbp_planner.guides import nlp
+from cwbp_planner.guides.chains import DEGREE, Chains, build_chains
+from cwbp_planner.guides.grid import SegmentGrid, build_grid
+from cwbp_planner.guides.reachability import reachable_sets
+from cwbp_planner.guides.regions import Polytope, frame_polytopes, project
+from cwbp_planner.guides.schedule import FrameSchedule, frame_schedules
+from cwbp_planner.guides.types import KinematicGuide
 
-FRAMES: tuple[str, ...] = (
-    "torso",
-    "left_palm",
-    "right_palm",
-    "left_knee",
-    "right_knee",
-    "left_foot",
-    "right_foot",
-)
+#: The planning frames Stages 1-2 guide, in the robot module's order.
+FRAMES: tuple[str, ...] = PLANNING_FRAME_NAMES
 RIGL_EPS = 1e-6  # [m⁴] keeps RigL's log finite for a perfectly rigid shank
 
 

@@ -24,8 +24,8 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from cwbp_planner.grid import SegmentGrid
-from cwbp_planner.schedule import FrameSchedule
+from cwbp_planner.guides.grid import SegmentGrid
+from cwbp_planner.guides.schedule import FrameSchedule
 
 DEGREE = 7
 

@@ -23,8 +23,8 @@ import numpy as np
 from scipy.optimize import minimize
 
 from cwbp_gym.errors import PlanInfeasible
-from cwbp_planner.regions import Polytope, chebyshev_centre
-from cwbp_planner.schedule import FrameSchedule
+from cwbp_planner.guides.regions import Polytope, chebyshev_centre
+from cwbp_planner.guides.schedule import FrameSchedule
 
 WAYPOINT_MARGIN = 0.02  # [m] depth of a chain waypoint inside its overlap (at most)
 REGION_PENALTY = 0.05  # [m] added to a chain's length per region after the first

@@ -9,7 +9,7 @@ to touch) through `cwbp_planner.collision.ProximityCallback` with its exact Jaco
 
 The problem is Stage 1's, warm-started from Stage 1's primal-dual solution, the new
 duals zero (paper: "heuristically zero-pad the dual variables of the SCA constraint").
-DCOL pairs are screened like the other rows (`cwbp_planner.nlp`): a pair enters when its
+DCOL pairs are screened like the other rows (`cwbp_planner.guides.nlp`): a pair enters when its
 α is below ``1 + alpha_margin``; the result satisfies every pair. DCOL gives first
 derivatives only; IPOPT's Hessian gets the pairs' curvature from `PairHessian` (forward
 differences of the exact gradients). ``dcol_samples > 0`` also imposes α ≥ 1 at interior
@@ -28,10 +28,10 @@ from cwbp_gym import bezier
 from cwbp_gym.errors import PlanInfeasible
 from cwbp_gym.robot import PROXY_SET
 from cwbp_gym.robot.collision_model import Capsule as ProxyCapsule
-from cwbp_planner import nlp
 from cwbp_planner.collision import Capsule, PairSet, ProximityCallback, Shape, Sphere
-from cwbp_planner.guide import KinematicGuide
-from cwbp_planner.stage1 import GuideConfig, GuideProblem
+from cwbp_planner.guides import nlp
+from cwbp_planner.guides.stage1 import GuideConfig, GuideProblem
+from cwbp_planner.guides.types import KinematicGuide
 
 
 @dataclass(frozen=True)

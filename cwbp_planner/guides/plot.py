@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from cwbp_gym.registry import Testbed
-from cwbp_planner.guide import KinematicGuide
+from cwbp_planner.guides.types import KinematicGuide
 
 COLOURS = {
     "torso": "tab:red", "left_palm": "tab:blue", "right_palm": "tab:cyan",

@@ -1,0 +1,60 @@
+"""The pipeline as a ``cwbp-planner build-dataset`` plug-in (`cwbp_planner.build.jobs`):
+``describe_planner`` before any job, ``run_job`` per job spec, and the ``validate`` hook
+that recomputes a stored plan's dynamics defect."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pinocchio as pin
+
+from cwbp_gym.dataset import DatasetMeta, Plan
+from cwbp_gym.robot import g1
+from cwbp_gym.robot.layout import dataset_layout
+from cwbp_planner.build.jobs import JobSpec, PlannerDescription
+from cwbp_planner.pipeline.config import PipelineConfig, pipeline_config
+from cwbp_planner.pipeline.plan import plan
+
+
+def describe_planner(config: str = "full") -> PlannerDescription:
+    """The dataset layout, robot model hash and configuration ``config`` (a Table I name)
+    that every job spec of a build carries."""
+    return PlannerDescription(
+        layout=dataset_layout(),
+        robot_model_hash=g1.model_hash(),
+        planner_config=pipeline_config(config).to_dict(),
+    )
+
+
+def run_job(spec: JobSpec) -> Plan:
+    """Plan one job spec with the whole configuration it carries (an unknown key in it is
+    a `CwbpError`)."""
+    cfg = PipelineConfig.from_dict(json.loads(spec.planner_config))
+    return plan(
+        spec.testbed, spec.sequence, spec.initial_base_xy, spec.knee_style, cfg, spec=spec
+    ).plan
+
+
+def dynamics_defect(plan: Plan, meta: DatasetMeta) -> float:
+    """``cwbp-planner validate`` hook: the plan's dynamics defect recomputed with the robot
+    model (contact-constrained forward dynamics of `cwbp_planner.stage3.feasibility`)."""
+    from cwbp_gym.robot.pinocchio_model import build_pinocchio_model
+    from cwbp_planner.stage3.feasibility import contact_dynamics
+
+    if plan.tau is None or len(plan.t) < 2:
+        return float("nan")
+    model = build_pinocchio_model()
+    data = model.createData()
+    gains = meta.planner_config.get("stage3", {}).get("contact_gains", [0.0, 50.0])
+    kd, ees = float(gains[1]), meta.layout.end_effectors
+    worst = 0.0
+    for k in range(len(plan.t) - 1):
+        dt = plan.t[k + 1] - plan.t[k]
+        frames = [ee for j, ee in enumerate(ees) if plan.active_contacts[plan.phase_index[k], j]]
+        a, _ = contact_dynamics(model, data, plan.q[k], plan.v[k], plan.tau[k], frames, kd)
+        v_next = plan.v[k] + dt * a
+        q_next = pin.integrate(model, plan.q[k], dt * v_next)
+        err = np.concatenate([pin.difference(model, q_next, plan.q[k + 1]), plan.v[k + 1] - v_next])
+        worst = max(worst, float(np.abs(err).max()))
+    return worst

@@ -1,0 +1,121 @@
+"""The full pipeline (paper §IV-D): Stage 1 → Stage 2 → Stage 3 → the polish, timed per
+stage, returning a `cwbp_gym.dataset.Plan` with its independently checked verdict."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from cwbp_gym.dataset import Plan
+from cwbp_gym.errors import PlanInfeasible
+from cwbp_gym.registry import Sequence, Testbed, load_sequence, load_testbed
+from cwbp_planner.build.jobs import JobSpec, canonical_json
+from cwbp_planner.guides.schedule import start_pose
+from cwbp_planner.guides.types import KinematicGuide
+from cwbp_planner.pipeline.assemble import assemble_plan, failed_plan
+from cwbp_planner.pipeline.baselines import build_guide
+from cwbp_planner.pipeline.config import PipelineConfig, pipeline_config
+from cwbp_planner.stage3 import RobotContext, Stage3Config, Stage3Problem, solve_stage3
+from cwbp_planner.stage3.feasibility import FeasibilityReport
+from cwbp_planner.stage3.polish import check_result, polish_plan, wants_polish
+from cwbp_planner.stage3.reference import schedule_reference
+from cwbp_planner.stage3.testbed import environment_obstacles, ik_collisions, stage3_phases
+
+
+@dataclass
+class PipelineResult:
+    """A plan, its independent check (None if it failed before Stage 3) and its guide."""
+
+    plan: Plan
+    report: FeasibilityReport | None
+    guide: KinematicGuide | None
+
+
+def job_spec(tb: Testbed, seq: Sequence, base_xy, cfg: PipelineConfig, trial: int = 0) -> JobSpec:
+    """The job spec of planning ``seq`` on ``tb`` from ``base_xy`` [m] with ``cfg``: what
+    ``build-dataset`` would run, so a plan made here has the same job id and seed."""
+    return JobSpec(
+        testbed=tb.name,
+        sequence=seq.name,
+        knee_style=seq.knee_style,
+        trial=trial,
+        initial_base_xy=tuple(float(v) for v in base_xy),
+        planner_config=canonical_json(cfg.to_dict()),
+        testbed_hash=tb.definition_hash,
+        sequence_hash=seq.definition_hash,
+    )
+
+
+def plan(
+    testbed: Testbed | str,
+    sequence: Sequence | str,
+    initial_base_xy,
+    knee_style: str | None = None,
+    config: PipelineConfig | str = "full",
+    *,
+    spec: JobSpec | None = None,
+) -> PipelineResult:
+    """Plan ``sequence`` on ``testbed`` from ``initial_base_xy`` [m] (Stages 1-3 and the
+    polish). ``spec``: the job spec it runs for (default: `job_spec` of the arguments),
+    which gives the plan its id and provenance.
+
+    Never raises for an infeasible plan: the `Plan` carries the verdict and its reason."""
+    cfg = pipeline_config(config) if isinstance(config, str) else config
+    tb = load_testbed(testbed) if isinstance(testbed, str) else testbed
+    seq = load_sequence(sequence) if isinstance(sequence, str) else sequence
+    if knee_style is not None and knee_style != seq.knee_style:
+        seq = seq.with_knee_style(knee_style)
+    base_xy = np.asarray(initial_base_xy, float)
+    spec = spec or job_spec(tb, seq, base_xy, cfg)
+    times: dict[str, float] = {}
+    iters: dict[str, int] = {}
+    t0 = time.perf_counter()
+    try:
+        guide = build_guide(tb, seq, base_xy, cfg)
+    except PlanInfeasible as exc:
+        elapsed = time.perf_counter() - t0
+        return PipelineResult(failed_plan(spec, tb, seq, str(exc), elapsed), None, None)
+    for stage, st in guide.stats.items():
+        times[stage], iters[stage] = st.time, st.iterations
+    q0, _ = start_pose(tb, base_xy)
+    shift = np.array([*(base_xy - np.asarray(tb.start.base_xy)), 0.0])
+    phases = stage3_phases(tb, seq, shift)
+    obstacles = environment_obstacles(tb)
+    ctx = RobotContext.build(obstacles)
+    s3 = cfg.stage3
+    t1 = time.perf_counter()
+    problem = stage3_problem(ctx, s3, q0, phases, guide, obstacles)
+    result = solve_stage3(problem, s3, ctx)
+    report = check_result(ctx, problem, result, s3)
+    if wants_polish(report, s3):
+        result, report = polish_plan(ctx, problem, s3, result, report)
+    times["stage3"] = time.perf_counter() - t1  # the passes and the polish
+    for name, st in result.passes.items():
+        iters[f"stage3_{name}"] = st.iterations
+    return PipelineResult(
+        assemble_plan(spec, guide, phases, result, report, ctx, times, iters), report, guide
+    )
+
+
+def stage3_problem(ctx, s3: Stage3Config, q0, phases, guide, obstacles) -> Stage3Problem:
+    """The Stage-3 problem: the IK reference (shaped by ``s3``) and the guides."""
+    reference, _, _ = schedule_reference(
+        ctx.model,
+        q0,
+        phases,
+        guide.positions,
+        collisions=ik_collisions(ctx, s3, phases) if s3.ik_collisions else None,
+        smooth=s3.reference_smooth,
+        refine_rounds=s3.reference_refine_rounds,
+        com_weight_braced=s3.ik_com_weight_braced,
+    )
+    return Stage3Problem(
+        phases=phases,
+        x0=np.concatenate([q0, np.zeros(ctx.model.nv)]),
+        frame_reference=guide.positions,
+        state_reference=reference,
+        obstacles=obstacles,
+        tracked_frames=tuple(guide.control_points),
+    )

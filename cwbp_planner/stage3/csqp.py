@@ -1,0 +1,168 @@
+"""CSQP plumbing shared by the Stage-3 passes and the polish: the shooting problem of a
+knot grid, the solver with a config's settings, a budgeted run with the early stop, the
+contact forces of a solution, and the per-pass statistics."""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from dataclasses import dataclass, field
+
+import crocoddyl
+import mim_solvers
+import numpy as np
+
+from cwbp_planner.stage3.config import Stage3Config
+from cwbp_planner.stage3.problem import RobotContext, Stage3Problem, knot_model
+from cwbp_planner.threads import solver_threads
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class PassStats:
+    """What one CSQP pass did (iterations, time [s], final norms)."""
+
+    iterations: int = 0
+    converged: bool = False
+    solve_time: float = 0.0  # [s]
+    kkt: float = float("nan")
+    constraint_norm: float = float("nan")
+    gap_norm: float = float("nan")  # dynamics gaps left by the multiple-shooting solve
+    rejected: bool = False  # its plan was not kept (pass 1, or another pass, was)
+    collision_constraints: int = 0
+
+
+@dataclass
+class Stage3Result:
+    """A Stage-3 trajectory: knots (N + 1), controls (N), contact forces per frame."""
+
+    t: np.ndarray  # (N + 1,) [s]
+    xs: np.ndarray  # (N + 1, nq + nv) Pinocchio state
+    us: np.ndarray  # (N, nu) [N m]
+    forces: dict[str, np.ndarray]  # frame -> (N, 6) world-aligned wrench [N, N m] (0 if free)
+    phase_index: np.ndarray  # (N + 1,) int
+    passes: dict[str, PassStats] = field(default_factory=dict)
+
+
+def make_solver(problem: crocoddyl.ShootingProblem, cfg: Stage3Config) -> mim_solvers.SolverCSQP:
+    """A CSQP solver with ``cfg``'s tolerances, QP budget and line search."""
+    solver = mim_solvers.SolverCSQP(problem)
+    solver.termination_tolerance = cfg.termination_tolerance
+    solver.max_qp_iters = cfg.max_qp_iters
+    solver.eps_abs, solver.eps_rel = cfg.eps_abs, cfg.eps_rel
+    solver.use_filter_line_search = cfg.line_search == "filter"
+    solver.with_callbacks = False
+    return solver
+
+
+def run_csqp(
+    solver, xs, us, max_iter: int, stats: PassStats, cfg: Stage3Config, early_stop: bool = True
+) -> None:
+    """``max_iter`` CSQP iterations from ``(xs, us)`` within ``cfg.max_solve_time`` [s];
+    with ``early_stop`` and ``cfg.early_stop_every`` > 0, in chunks of that many, stopping
+    once the gaps and constraint violation are below ``cfg.early_stop_gap`` and the cost
+    changed by less than ``cfg.early_stop_cost_rtol`` over the last chunk (CSQP's KKT test
+    rarely fires on these problems: converged plans spent 30 of their 60 iterations on
+    1e-5 cost changes). Fills ``stats``; the solution is ``solver.xs`` / ``solver.us``."""
+    chunk = cfg.early_stop_every if early_stop else 0
+    t0 = time.perf_counter()
+    done, previous, converged = 0, None, False
+    while done < max_iter:
+        n = max_iter - done if chunk <= 0 else min(chunk, max_iter - done)
+        left = cfg.max_solve_time - (time.perf_counter() - t0)
+        if left <= 0.0:
+            log.warning("CSQP: stopped at the %.0f s cap", cfg.max_solve_time)
+            break
+        solver.max_solve_time = left
+        converged = bool(solver.solve(list(xs), list(us), n, False))
+        done += int(solver.iter)
+        if converged or chunk <= 0:
+            break
+        # A call that accepted no step is called again from the same point: the QP's
+        # ADMM duals and rho carry over, so each call runs ``max_qp_iters`` more ADMM
+        # iterations on the same QP until its step passes the line search (the tilted
+        # stairs from (-0.046, -0.019) was polished feasible in 60 iterations after such
+        # calls; stopped at the first, it stayed infeasible); one that never passes spins
+        # until the time cap.
+        xs, us = solver.xs, solver.us
+        cost = float(solver.cost)
+        consistent = max(solver.gap_norm, solver.constraint_norm) <= cfg.early_stop_gap
+        if consistent and previous is not None:
+            if abs(previous - cost) <= cfg.early_stop_cost_rtol * max(abs(cost), 1e-12):
+                break
+        previous = cost
+    stats.converged = converged
+    stats.solve_time = time.perf_counter() - t0
+    stats.iterations = done
+    stats.kkt, stats.constraint_norm = float(solver.KKT), float(solver.constraint_norm)
+    stats.gap_norm = float(solver.gap_norm)
+    log.info(
+        "CSQP: %d iterations in %.1f s, converged %s, KKT %.2e, constraints %.2e, gaps %.2e",
+        stats.iterations,
+        stats.solve_time,
+        stats.converged,
+        stats.kkt,
+        stats.constraint_norm,
+        stats.gap_norm,
+    )
+
+
+def solution(solver) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Copies of the solver's states and controls."""
+    return [np.array(x) for x in solver.xs], [np.array(u) for u in solver.us]
+
+
+def build_shooting_problem(
+    ctx: RobotContext,
+    cfg: Stage3Config,
+    problem: Stage3Problem,
+    ts: np.ndarray,
+    pairs_per_knot: list[list[int]] | None = None,
+    lower_per_knot: list[dict[int, float] | None] | None = None,
+) -> crocoddyl.ShootingProblem:
+    """The shooting problem on knot times ``ts`` [s]: per knot, the collision pair ids it
+    constrains and optional lower bounds [m] overriding their margins."""
+    pairs_per_knot = pairs_per_knot or [[] for _ in ts]
+    lower_per_knot = lower_per_knot or [None for _ in ts]
+    models = [
+        knot_model(
+            ctx,
+            cfg,
+            problem,
+            t,
+            terminal=k == len(ts) - 1,
+            collision_pairs=pairs_per_knot[k],
+            collision_lower=lower_per_knot[k],
+        )
+        for k, t in enumerate(ts)
+    ]
+    running, terminal = models[:-1], models[-1]
+    shooting = crocoddyl.ShootingProblem(np.asarray(problem.x0), running, terminal)
+    threads = solver_threads()
+    if not any(pairs_per_knot) and shooting.nthreads != threads:
+        # With Python collision residuals crocoddyl runs one thread (and warns when set).
+        shooting.nthreads = threads
+    return shooting
+
+
+def contact_forces(ctx, shooting, xs, us, frames) -> dict[str, np.ndarray]:
+    """Per contact frame, the (N, 6) world-aligned wrenches [N, N m] of ``(xs, us)``."""
+    out = {f: np.zeros((len(us), 6)) for f in frames}
+    for k, m in enumerate(shooting.runningModels):
+        d = m.createData()
+        m.calc(d, xs[k], us[k])
+        for name, cd in d.differential.multibody.contacts.contacts.todict().items():
+            out[name][k] = cd.f.vector
+    return out
+
+
+def pass2_config(cfg: Stage3Config) -> Stage3Config:
+    """Pass-2 weights and QP budget: the collision pass and the polish use them."""
+    return dataclasses.replace(
+        cfg,
+        w_friction_barrier=cfg.w_friction_barrier_pass2,
+        max_qp_iters=cfg.max_qp_iters_pass2,
+        w_goal=cfg.w_goal_pass2,
+    )
