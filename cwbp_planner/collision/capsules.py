@@ -145,6 +145,24 @@ def _parallelogram_gauge(
     return alpha, np.clip(u, -ha, ha), np.clip(v, -hb, hb)
 
 
+def _pair_inputs(pos_a, pos_b, radius_a, radius_b, length_a, length_b):
+    """Checked per-pair arrays: centres (N, 3), radii (N,), half lengths (N,) [m], and
+    whether each side is all spheres."""
+    pa = np.asarray(pos_a, dtype=float).reshape(-1, 3)
+    pb = np.asarray(pos_b, dtype=float).reshape(-1, 3)
+    n = pa.shape[0]
+    if pb.shape != (n, 3):
+        raise CollisionError(f"capsule_proximity: pos_a {pa.shape} and pos_b {pb.shape} differ")
+    r_a, r_b = np.asarray(radius_a, dtype=float), np.asarray(radius_b, dtype=float)
+    l_a, l_b = np.asarray(length_a, dtype=float), np.asarray(length_b, dtype=float)
+    if not (np.all(r_a > 0) and np.all(r_b > 0) and np.all(l_a >= 0) and np.all(l_b >= 0)):
+        raise CollisionError("capsule_proximity: radii must be > 0 and lengths >= 0")
+    sphere_a, sphere_b = not np.any(l_a > 0), not np.any(l_b > 0)
+    ra, rb = _per_pair(r_a, n), _per_pair(r_b, n)
+    ha, hb = _per_pair(0.5 * l_a, n), _per_pair(0.5 * l_b, n)
+    return pa, pb, ra, rb, ha, hb, sphere_a, sphere_b
+
+
 def capsule_proximity(
     pos_a: np.ndarray,
     axis_a: np.ndarray,
@@ -172,18 +190,10 @@ def capsule_proximity(
     Returns:
         `Proximity` with ``alpha`` (N,). ``alpha > 1``: separated; ``<= 1``: in contact.
     """
-    pa = np.asarray(pos_a, dtype=float).reshape(-1, 3)
-    pb = np.asarray(pos_b, dtype=float).reshape(-1, 3)
+    pa, pb, ra, rb, ha, hb, sphere_a, sphere_b = _pair_inputs(
+        pos_a, pos_b, radius_a, radius_b, length_a, length_b
+    )
     n = pa.shape[0]
-    if pb.shape != (n, 3):
-        raise CollisionError(f"capsule_proximity: pos_a {pa.shape} and pos_b {pb.shape} differ")
-    r_a, r_b = np.asarray(radius_a, dtype=float), np.asarray(radius_b, dtype=float)
-    l_a, l_b = np.asarray(length_a, dtype=float), np.asarray(length_b, dtype=float)
-    if not (np.all(r_a > 0) and np.all(r_b > 0) and np.all(l_a >= 0) and np.all(l_b >= 0)):
-        raise CollisionError("capsule_proximity: radii must be > 0 and lengths >= 0")
-    sphere_a, sphere_b = not np.any(l_a > 0), not np.any(l_b > 0)
-    ra, rb = _per_pair(r_a, n), _per_pair(r_b, n)
-    ha, hb = _per_pair(0.5 * l_a, n), _per_pair(0.5 * l_b, n)
 
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         d = np.ascontiguousarray((pb - pa).T)  # (3, N): every quantity is a row of length N

@@ -167,24 +167,9 @@ def solve(
         total_iter += int(st.get("iter_count", 0))
         status = str(st.get("return_status"))
         z, lam_z = np.asarray(res["x"]).ravel(), np.asarray(res["lam_x"]).ravel()
-        lam_all = np.asarray(res["lam_g"]).ravel()
-        lam = {"g": lam_all[: nlp.g.numel()]}
-        k = nlp.g.numel()
-        for fam, r in zip(nlp.families, rows, strict=True):
-            lam[fam.name] = dict(zip(r.tolist(), lam_all[k : k + len(r)].tolist(), strict=True))
-            k += len(r)
+        lam = _duals(nlp, rows, np.asarray(res["lam_g"]).ravel())
         sol = (z, float(res["f"]))
-        if not st.get("success", False):
-            break
-        added = 0
-        violated = False
-        for fam in nlp.families:
-            s = fam.slack(z)
-            new = np.setdiff1d(np.flatnonzero(s < (fam.margin or margin) / 4), nlp.active[fam.name])
-            violated |= bool(np.any(s[new] < -1e-7)) if len(new) else False
-            nlp.active[fam.name] = np.union1d(nlp.active[fam.name], new)
-            added += len(new)
-        if not violated:
+        if not st.get("success", False) or not _screen_in(nlp, z, margin):
             break
     assert sol is not None
     stats = SolveStats(
@@ -201,3 +186,27 @@ def solve(
     )
     lam_out = {"g": lam["g"], **{k: v for k, v in lam.items() if k != "g"}}
     return Solution(z, lam_out, lam_z, stats)
+
+
+def _duals(nlp: NLP, rows: list[np.ndarray], lam_all: np.ndarray) -> dict:
+    """IPOPT's constraint duals split into the always-imposed rows ("g") and, per
+    screened family, {row index: dual}."""
+    lam = {"g": lam_all[: nlp.g.numel()]}
+    k = nlp.g.numel()
+    for fam, r in zip(nlp.families, rows, strict=True):
+        lam[fam.name] = dict(zip(r.tolist(), lam_all[k : k + len(r)].tolist(), strict=True))
+        k += len(r)
+    return lam
+
+
+def _screen_in(nlp: NLP, z: np.ndarray, margin: float) -> bool:
+    """Add the screened-out rows that are violated or nearly active at ``z`` (slack below
+    a quarter of their margin) to the imposed set; True when one of them is violated
+    (the NLP must be solved again)."""
+    violated = False
+    for fam in nlp.families:
+        s = fam.slack(z)
+        new = np.setdiff1d(np.flatnonzero(s < (fam.margin or margin) / 4), nlp.active[fam.name])
+        violated |= bool(np.any(s[new] < -1e-7)) if len(new) else False
+        nlp.active[fam.name] = np.union1d(nlp.active[fam.name], new)
+    return violated
