@@ -54,7 +54,7 @@ class Confinement:
     a_ca: float  # [m^2]
     silhouette: Silhouette
     station: Station  # the narrowest one
-    paper_value: float
+    paper_value: float | None  # the testbed's reference C_r, for comparison (None: none given)
 
     @property
     def ratio(self) -> float:

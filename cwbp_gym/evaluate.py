@@ -26,13 +26,34 @@ steps and end), ``videos`` (paths), ``wall_s`` and, with ``out_dir``, ``report_p
 ``policy``: ``"zero"`` (zero residual: pure plan replay under the PD), an SB3 ``.zip``, an
 rsl-rl checkpoint ``.pt`` (or its TorchScript export), or a callable ``obs -> action``
 on the flat policy observation. Videos are GIFs when ``imageio-ffmpeg`` is not installed.
+
+**Checkpoints from others.** Opening a checkpoint never runs code it holds unless
+``trust_checkpoint`` (``--trust-checkpoint``) says so:
+
+- rsl-rl runner checkpoints (``model_<iteration>.pt``): safe. They load with
+  ``torch.load(weights_only=True)`` (tensors, numbers, strings, lists, dicts); a file
+  that needs more is refused (`CheckpointError`), never unpickled.
+- SB3 ``.zip``: safe as read here. The file's pickled settings (cloudpickle, which can
+  run code) are skipped: an `ActorCriticPolicy` (MlpPolicy) is rebuilt from the plain
+  copies SB3 writes beside them, with the weights loaded as data. Another policy class,
+  or a setting that exists only pickled, is refused. One warning line says so.
+- TorchScript exports (rsl-rl's ``policy.pt``): a program, with no data-only load:
+  refused; evaluate the runner checkpoint it came from instead.
+
+With ``trust_checkpoint`` the refused files load the usual way (``weights_only=False``,
+``PPO.load``, ``torch.jit.load``), after a one-line warning: only for files whose author
+you trust. Datasets are data (HDF5 arrays, JSON attributes) and need no such care.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
 import os
+import pickle
+import re
+import sys
 import time
 import warnings
 import zipfile
@@ -76,6 +97,15 @@ def _check_sizes(kind: str, path: Path, obs: int, act: int, env_obs: int, env_ac
         raise CheckpointError(msg)
 
 
+TRUST_HINT = "pass --trust-checkpoint (trust_checkpoint=True) only if you trust its author"
+#: Activations an SB3 policy may name (by the repr SB3 writes); any other is refused.
+_SB3_ACTIVATIONS = ("ELU", "GELU", "LeakyReLU", "ReLU", "SiLU", "Sigmoid", "Softplus", "Tanh")
+
+
+def _warn(message: str) -> None:
+    print(f"warning: {message}", file=sys.stderr)
+
+
 def _rsl_rl_actor(path: Path, state: dict, env_obs: int, env_act: int) -> Policy:
     import torch
     from rsl_rl.modules import MLP, EmpiricalNormalization
@@ -114,10 +144,143 @@ def _is_torchscript(path: Path) -> bool:
         return any("/code/" in n for n in z.namelist())
 
 
-def load_policy(policy: str | os.PathLike[str] | Policy, env_obs: int, env_act: int) -> Policy:
+def _refused_content(exc: pickle.UnpicklingError) -> str:
+    """What `torch.load(weights_only=True)` objected to, e.g. "Unsupported global: GLOBAL
+    io.open was not an allowed global by default"."""
+    found = re.search(r"WeightsUnpickler error:\s*(.+)", str(exc))
+    return found.group(1).split(". Please")[0].strip() if found else str(exc).splitlines()[0]
+
+
+def _load_rsl_rl(path: Path, env_obs: int, env_act: int, trust: bool) -> Policy:
+    """An rsl-rl runner checkpoint, loaded as data (``weights_only=True``) unless ``trust``."""
+    import torch
+
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        if not trust:
+            raise CheckpointError(
+                f"{path} holds more than tensors, numbers and dicts ({_refused_content(exc)}): "
+                "opening it would unpickle objects, which can run any code. Evaluate an "
+                f"rsl-rl runner checkpoint (model_<iteration>.pt) instead, or {TRUST_HINT}"
+            ) from None
+        _warn(f"{path}: unpickling it in full (--trust-checkpoint); this can run its code")
+        state = torch.load(path, map_location="cpu", weights_only=False)
+    except (RuntimeError, EOFError) as exc:
+        raise CheckpointError(f"{path} is not a readable torch checkpoint: {exc}") from None
+    if not isinstance(state, dict) or "actor_state_dict" not in state:
+        raise CheckpointError(f"{path} is not an rsl-rl checkpoint (no 'actor_state_dict')")
+    return _rsl_rl_actor(path, state, env_obs, env_act)
+
+
+def _load_torchscript(path: Path, env_obs: int, env_act: int, trust: bool) -> Policy:
+    """A TorchScript export (rsl-rl's ``export_policy_to_jit``), only with ``trust``."""
+    import torch
+
+    if not trust:
+        raise CheckpointError(
+            f"{path} is a TorchScript export: a program that runs its own code when loaded "
+            "and called, and TorchScript has no data-only load. Evaluate the rsl-rl runner "
+            f"checkpoint it was exported from (model_<iteration>.pt) instead, or {TRUST_HINT}"
+        )
+    _warn(f"{path} is TorchScript, which can run code on this machine (--trust-checkpoint)")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # torch.jit in torch 2.13
+        net = torch.jit.load(str(path), map_location="cpu").eval()
+    w = next(p for p in net.parameters() if p.ndim == 2)
+    _check_sizes("TorchScript", path, int(w.shape[1]), env_act, env_obs, env_act)
+    return _torch_policy(net)
+
+
+def _load_sb3(path: Path, env_obs: int, env_act: int, trust: bool) -> Policy:
+    """An SB3 PPO ``.zip``: rebuilt from data (`_sb3_as_data`), or ``PPO.load`` with ``trust``."""
+    if not trust:
+        _warn(
+            f"{path}: SB3 .zip files can carry pickled code; reading only its weights and "
+            "plain settings, nothing is unpickled"
+        )
+        return _sb3_as_data(path, env_obs, env_act)
+    _warn(f"{path}: unpickling its SB3 settings (--trust-checkpoint); this can run their code")
+    from stable_baselines3 import PPO
+
+    model = PPO.load(path, device="cpu")
+    _check_sizes("SB3", path, int(np.prod(model.observation_space.shape)),
+                 int(np.prod(model.action_space.shape)), env_obs, env_act)  # fmt: skip
+    return lambda obs: model.predict(obs, deterministic=True)[0]
+
+
+def _sb3_as_data(path: Path, env_obs: int, env_act: int) -> Policy:
+    """SB3's `ActorCriticPolicy` built from the file's JSON settings (SB3 stores a plain
+    copy of each pickled one) with ``policy.pth`` loaded ``weights_only``."""
+    import torch
+    from gymnasium import spaces
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    try:
+        with zipfile.ZipFile(path) as z:
+            data = json.loads(z.read("data"))
+            weights = torch.load(io.BytesIO(z.read("policy.pth")), map_location="cpu",
+                                 weights_only=True)  # fmt: skip
+    except (KeyError, ValueError, zipfile.BadZipFile, pickle.UnpicklingError) as exc:
+        raise CheckpointError(f"{path} is not a readable SB3 model file: {exc}") from None
+    obs, act = (int(np.prod(data.get(k, {}).get("_shape", [0])))
+                for k in ("observation_space", "action_space"))  # fmt: skip
+    _check_sizes("SB3", path, obs, act, env_obs, env_act)
+    net = ActorCriticPolicy(
+        spaces.Box(-np.inf, np.inf, (obs,), np.float32),  # a flat Box: no preprocessing
+        spaces.Box(-1.0, 1.0, (act,), np.float32),  # G1ConfinedTrack's action range
+        lambda _: 0.0,  # learning-rate schedule: no training here
+        use_sde=bool(data.get("use_sde", False)),
+        **_sb3_policy_kwargs(path, data),
+    )
+    try:
+        net.load_state_dict(weights)
+    except RuntimeError as exc:
+        raise CheckpointError(f"SB3 checkpoint {path}: weights do not fit: {exc}") from None
+    net.set_training_mode(False)
+    return lambda o: net.predict(o, deterministic=True)[0]
+
+
+def _sb3_policy_kwargs(path: Path, data: dict[str, Any]) -> dict[str, Any]:
+    """The policy's keyword arguments from their plain copies; `CheckpointError` for a
+    policy class other than ActorCriticPolicy or a value that exists only pickled."""
+    import torch
+
+    init = str(data.get("policy_class", {}).get("__init__", ""))
+    if not init.startswith("<function ActorCriticPolicy.__init__"):
+        raise CheckpointError(
+            f"SB3 checkpoint {path}: its policy class is not ActorCriticPolicy (MlpPolicy), "
+            f"the one policy rebuilt here without unpickling; {TRUST_HINT}"
+        )
+    acts = {f"<class 'torch.nn.modules.activation.{n}'>": getattr(torch.nn, n)
+            for n in _SB3_ACTIVATIONS}  # fmt: skip
+    kwargs: dict[str, Any] = {}
+    for key, value in data.get("policy_kwargs", {}).items():
+        if key in (":type:", ":serialized:"):
+            continue
+        if key == "activation_fn" and value in acts:
+            kwargs[key] = acts[value]
+        elif isinstance(value, str):  # the repr of a pickled object (a class, a function)
+            raise CheckpointError(
+                f"SB3 checkpoint {path}: policy_kwargs[{key!r}] = {value} exists only "
+                f"pickled, which can run code; {TRUST_HINT}"
+            )
+        else:
+            kwargs[key] = value
+    return kwargs
+
+
+def load_policy(
+    policy: str | os.PathLike[str] | Policy,
+    env_obs: int,
+    env_act: int,
+    *,
+    trust_checkpoint: bool = False,
+) -> Policy:
     """A callable ``obs -> action`` from ``"zero"``, an SB3 ``.zip``, an rsl-rl ``.pt``
     (runner checkpoint or TorchScript export) or a callable. Raises `CheckpointError` when
-    the checkpoint's observation or action size differs from the env's."""
+    the checkpoint's observation or action size differs from the env's, or when opening
+    it could run code it holds and ``trust_checkpoint`` is False (see the module doc)."""
     if callable(policy):
         return policy
     if str(policy) == "zero":
@@ -127,26 +290,11 @@ def load_policy(policy: str | os.PathLike[str] | Policy, env_obs: int, env_act: 
     if not path.is_file():
         raise CheckpointError(f"policy {str(policy)!r} is neither 'zero' nor a checkpoint file")
     if path.suffix == ".zip":
-        from stable_baselines3 import PPO
-
-        model = PPO.load(path, device="cpu")
-        _check_sizes("SB3", path, int(np.prod(model.observation_space.shape)),
-                     int(np.prod(model.action_space.shape)), env_obs, env_act)  # fmt: skip
-        return lambda obs: model.predict(obs, deterministic=True)[0]
+        return _load_sb3(path, env_obs, env_act, trust_checkpoint)
+    if path.suffix == ".pt" and _is_torchscript(path):
+        return _load_torchscript(path, env_obs, env_act, trust_checkpoint)
     if path.suffix == ".pt":
-        import torch
-
-        if _is_torchscript(path):  # rsl-rl's export_policy_to_jit
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", DeprecationWarning)  # torch.jit in torch 2.13
-                net = torch.jit.load(str(path), map_location="cpu").eval()
-            w = next(p for p in net.parameters() if p.ndim == 2)
-            _check_sizes("TorchScript", path, int(w.shape[1]), env_act, env_obs, env_act)
-            return _torch_policy(net)
-        state = torch.load(path, map_location="cpu", weights_only=False)
-        if not isinstance(state, dict) or "actor_state_dict" not in state:
-            raise CheckpointError(f"{path} is not an rsl-rl checkpoint (no 'actor_state_dict')")
-        return _rsl_rl_actor(path, state, env_obs, env_act)
+        return _load_rsl_rl(path, env_obs, env_act, trust_checkpoint)
     raise CheckpointError(f"unknown checkpoint type {path.suffix!r} ({path}): expected .zip or .pt")
 
 
@@ -191,13 +339,15 @@ def evaluate(
     video_fps: float = 25.0,
     seed: int = 0,
     progress: bool = True,
+    trust_checkpoint: bool = False,
 ) -> dict[str, Any]:
     """Run ``episodes`` episodes of ``policy`` and return the report (see the module doc).
 
     ``dr`` switches Table I randomisation, ``pushes`` the base and hand pushes (None:
     as ``dr``). With ``out_dir``, ``report.json`` and the first ``videos`` episodes'
     videos (``episode_000.gif``, or .mp4 with imageio-ffmpeg; ``video_size`` [px],
-    ``video_fps`` frames per simulated second) are written there."""
+    ``video_fps`` frames per simulated second) are written there. ``trust_checkpoint``
+    lets a checkpoint that may run code load anyway (module doc: checkpoints from others)."""
     import gymnasium as gym
     from tqdm import tqdm
 
@@ -218,45 +368,22 @@ def evaluate(
     base = env.unwrapped
     stride = max(1, round(1.0 / (video_fps * base.dt)))  # policy steps per video frame
     fps = max(1, round(1.0 / (stride * base.dt)))
-    n_obs, n_act = env.observation_space["policy"].shape[0], env.action_space.shape[0]
-    act = load_policy(policy, n_obs, n_act)
-    s, spawn = base.observation_structure["critic"], cfg.randomisation.spawn
     rows, video_files, t0 = [], [], time.perf_counter()
-    bar = tqdm(range(episodes), desc=f"evaluate {env_id}", unit="ep", disable=not progress)
-    for i in bar:
-        options = {"step": 0} if spawn else {"plan": i % len(base.plans), "step": 0}
-        obs, info = env.reset(seed=seed + i, options=options)
-        ref = base.reference(info["plan_index"])
-        record = out is not None and i < videos
-        frames = [env.render()] if record else []
-        errs, ret, term = [], 0.0, False
-        while True:
-            obs, r, term, trunc, info = env.step(np.asarray(act(obs["policy"]), dtype=np.float32))
-            ret += r
-            errs.append(_errors(obs["critic"], s))
-            if record and info["step"] % stride == 0:
-                frames.append(env.render())
-            if term or trunc:
-                break
-        errs_a, plan = np.array(errs), base.plans[info["plan_index"]]
-        reached = not term and info["step"] == ref.n_steps and info["phase"] == int(ref.phase[-1])
-        ok = reached and errs_a[-1, 0] <= criterion.max_base_error
-        ok = bool(ok and errs_a[-1, 3] <= criterion.max_frame_error)
-        end = ("sim_unstable" if info["sim_unstable"] else "root_fall" if info["root_fall"]
-               else "excessive_tilt" if info["excessive_tilt"] else "plan_end" if reached
-               else "truncated")  # fmt: skip
-        rows.append({
-            "episode": i, "plan": info["plan"], "plan_index": info["plan_index"],
-            "sequence": plan.sequence, "knee_style": plan.knee_style, "success": ok, "end": end,
-            "steps": info["step"], "time": info["time"], "plan_duration": ref.n_steps * base.dt,
-            "return": ret, "mean_error": dict(zip(ERRORS, errs_a.mean(0).tolist(), strict=True)),
-            "final_error": dict(zip(ERRORS, errs_a[-1].tolist(), strict=True)),
-        })  # fmt: skip
-        if record:
-            video = write_video(frames, out / f"episode_{i:03d}.mp4", fps=fps)
-            video_files.append(str(video))
-        bar.set_postfix(success=sum(r["success"] for r in rows), falls=_falls(rows))
-    env.close()
+    try:
+        n_obs, n_act = env.observation_space["policy"].shape[0], env.action_space.shape[0]
+        act = load_policy(policy, n_obs, n_act, trust_checkpoint=trust_checkpoint)
+        bar = tqdm(range(episodes), desc=f"evaluate {env_id}", unit="ep", disable=not progress)
+        for i in bar:
+            record = out is not None and i < videos
+            options = {"step": 0} if cfg.randomisation.spawn else {"plan": i % len(base.plans)}
+            row, frames = _episode(env, act, seed + i, options, criterion, stride if record else 0)
+            rows.append({"episode": i, **row})
+            if record:
+                video = write_video(frames, out / f"episode_{i:03d}.mp4", fps=fps)
+                video_files.append(str(video))
+            bar.set_postfix(success=sum(r["success"] for r in rows), falls=_falls(rows))
+    finally:
+        env.close()
     report = _report(env_id, policy, rows, dr=dr, pushes=dr if pushes is None else pushes,
                      dataset=base.dataset.source, criterion=criterion, seed=seed)  # fmt: skip
     report.update(videos=video_files, wall_s=time.perf_counter() - t0)
@@ -264,6 +391,47 @@ def evaluate(
         report["report_path"] = str(out / "report.json")
         (out / "report.json").write_text(json.dumps(report, indent=2, default=str) + "\n")
     return report
+
+
+def _episode(
+    env: Any,
+    act: Policy,
+    seed: int,
+    options: dict[str, int],
+    criterion: SuccessCriterion,
+    stride: int,
+) -> tuple[dict[str, Any], list[np.ndarray]]:
+    """One episode from step 0 of a plan: its report row and, with ``stride`` > 0, every
+    ``stride``-th rendered frame."""
+    base = env.unwrapped
+    s = base.observation_structure["critic"]
+    obs, info = env.reset(seed=seed, options={**options, "step": 0})
+    ref = base.reference(info["plan_index"])
+    frames = [env.render()] if stride else []
+    errs, ret, term = [], 0.0, False
+    while True:
+        obs, r, term, trunc, info = env.step(np.asarray(act(obs["policy"]), dtype=np.float32))
+        ret += r
+        errs.append(_errors(obs["critic"], s))
+        if stride and info["step"] % stride == 0:
+            frames.append(env.render())
+        if term or trunc:
+            break
+    errs_a, plan = np.array(errs), base.plans[info["plan_index"]]
+    reached = not term and info["step"] == ref.n_steps and info["phase"] == int(ref.phase[-1])
+    ok = reached and errs_a[-1, 0] <= criterion.max_base_error
+    ok = bool(ok and errs_a[-1, 3] <= criterion.max_frame_error)
+    end = ("sim_unstable" if info["sim_unstable"] else "root_fall" if info["root_fall"]
+           else "excessive_tilt" if info["excessive_tilt"] else "plan_end" if reached
+           else "truncated")  # fmt: skip
+    row = {
+        "plan": info["plan"], "plan_index": info["plan_index"], "sequence": plan.sequence,
+        "knee_style": plan.knee_style, "success": ok, "end": end, "steps": info["step"],
+        "time": info["time"], "plan_duration": ref.n_steps * base.dt, "return": ret,
+        "mean_error": dict(zip(ERRORS, errs_a.mean(0).tolist(), strict=True)),
+        "final_error": dict(zip(ERRORS, errs_a[-1].tolist(), strict=True)),
+    }  # fmt: skip
+    return row, frames
 
 
 def _falls(rows: list[dict[str, Any]]) -> int:

@@ -8,6 +8,7 @@ Matplotlib and imageio are imported when a function runs.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
@@ -18,21 +19,25 @@ __all__ = ["replay", "write_video"]
 _CURVES = ("base position [m]", "CoM [m]", "joint RMS [rad]", "hands/knees/feet mean [m]")
 
 
-def write_video(frames: list[np.ndarray], out: Path, fps: int) -> Path:
+def write_video(frames: Iterable[np.ndarray], out: Path, fps: float) -> Path:
     """Write ``frames`` (H, W, 3) uint8 to ``out`` with imageio's ffmpeg plugin (MP4) at
-    ``fps`` [1/s]; without ``imageio-ffmpeg`` installed, a GIF beside it at half the frame
-    rate. Returns the file written."""
+    ``fps`` [1/s], one frame in memory at a time (a generator works); without
+    ``imageio-ffmpeg`` installed, a GIF beside it at half the frame rate. Returns the file
+    written."""
     import importlib.util
+    import itertools
 
     import imageio.v2 as imageio
 
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
     if importlib.util.find_spec("imageio_ffmpeg") is not None:
         with imageio.get_writer(out, format="FFMPEG", fps=fps, macro_block_size=1) as writer:
             for frame in frames:
                 writer.append_data(frame)
         return out
     gif = out.with_suffix(".gif")
-    imageio.mimsave(gif, frames[::2], duration=2000.0 / fps, loop=0)
+    half = list(itertools.islice(frames, 0, None, 2))
+    imageio.mimsave(gif, half, duration=2000.0 / fps, loop=0)
     return gif
 
 
@@ -46,11 +51,13 @@ def replay(
     steps: int | None = None,
     width: int = 640,
     height: int = 480,
+    label: str | None = None,
 ) -> tuple[Path, Path]:
     """Play plan ``plan`` (index in the env's plans, or job id) of ``dataset`` (name or path;
     None: the default) from its start with zero residual and no randomisation, for at most
     ``steps`` policy steps; write the video (``width`` x ``height`` [px]) to ``out`` and a
-    tracking-error plot to ``plot`` (default ``OUT_tracking.png``). Returns (video, plot)."""
+    tracking-error plot to ``plot`` (default ``OUT_tracking.png``). With ``label``, each
+    frame is captioned with it and the simulated time. Returns (video, plot)."""
     import gymnasium as gym
 
     import cwbp_gym  # noqa: F401  (registers the ids)
@@ -59,8 +66,8 @@ def replay(
                    height=height).unwrapped  # fmt: skip
     obs, info = env.reset(seed=0, options={"plan": plan, "step": 0})
     s = env.observation_structure["critic"]
-    rows, frames, action = [], [env.render()], np.zeros(env.action_space.shape)
-    done, k = False, 0
+    rows, action, done, k = [], np.zeros(env.action_space.shape), False, 0
+    frames = [_labelled(env.render(), label, 0.0)]
     while not done and (steps is None or k < steps):
         obs, _, term, trunc, info = env.step(action)
         c, k, done = obs["critic"], k + 1, term or trunc
@@ -73,13 +80,22 @@ def replay(
                 np.linalg.norm(c[s["ee_pos_error"]].reshape(-1, 3), axis=1).mean(),
             )
         )
-        frames.append(env.render())
+        frames.append(_labelled(env.render(), label, k * env.dt))
     env.close()
     video = write_video(frames, out, fps=round(1.0 / env.dt))
     plot = plot or out.with_name(out.stem + "_tracking.png")
     end = "terminated" if info.get("root_fall") or info.get("excessive_tilt") else "end"
     _plot_tracking(np.array(rows), plot, f"{env_id} plan {info['plan']}: zero residual", end)
     return video, plot
+
+
+def _labelled(img: np.ndarray, label: str | None, t: float) -> np.ndarray:
+    """``img`` captioned with ``label`` and the simulated time ``t`` [s] (as is without)."""
+    if label is None:
+        return img
+    from cwbp_gym.scenes.render import caption_image
+
+    return caption_image(img, [label, f"t = {t:.2f} s"])
 
 
 def _plot_tracking(rows: np.ndarray, path: Path, title: str, end: str) -> None:

@@ -52,7 +52,12 @@ def _build_dataset_arguments(p: argparse.ArgumentParser) -> None:
         metavar="FILE",
         help="dataset to write, e.g. datasets/cwbp-g1-v1.h5",
     )
-    p.add_argument("--name", default=None, help="dataset id name-vN (default: the file's stem)")
+    p.add_argument(
+        "--name",
+        default=None,
+        help="dataset id name-vN (default: the file's stem, or STEM-v1 when the stem is not "
+        "an id: narrow.h5 -> narrow-v1, with a note)",
+    )
     _executor_arguments(p)
     p.add_argument(
         "--job-fn",
@@ -153,7 +158,10 @@ def _build_dataset(a: argparse.Namespace) -> int:
         sample_seed=a.sample_seed,
         knee_mode=a.knee_mode,
     )
-    meta = build_meta(desc, targets, a.name or dataset_name_for(a.out))
+    name, note = (a.name, None) if a.name else dataset_name_for(a.out)
+    if note:
+        print(f"note: {note}")
+    meta = build_meta(desc, targets, name)
     executor = make_executor(
         a.executor,
         workers=a.workers,

@@ -19,8 +19,9 @@ class G1ConfinedTrackEnv(G1TrackBase):
     """
     ## Description
     The Unitree G1 (27 DoF) tracks a whole-body reference plan through a confined-space
-    testbed (`Hole`, `ObstructedHole`, `TiltedStairs`) with a residual policy on top of the
-    plan's joint trajectory: the training environment of Gonzalez & Sentis §IV-E. Plans come
+    testbed (the paper's `Hole`, `ObstructedHole`, `TiltedStairs`, or any testbed of the
+    registry) with a residual policy on top of the plan's joint trajectory: the training
+    environment of Gonzalez & Sentis §IV-E. Plans come
     from a `cwbp_gym.dataset` file (default: the shipped ``cwbp-g1-v2``); the scene is the
     testbed of `cwbp_gym.registry` built by `cwbp_gym.scenes` around the MuJoCo G1 of
     `cwbp_gym.robot`. Physics runs at 200 Hz, the policy at 50 Hz (`SimConfig`).
@@ -71,7 +72,9 @@ class G1ConfinedTrackEnv(G1TrackBase):
 
     ## Arguments
     ``gymnasium.make(id, dataset=None, sequence=None, config=None, dr=True,
-    render_mode=None, width=640, height=480)``: ``dataset`` a path, registry name or
+    render_mode=None, width=640, height=480)``, with ``id`` ``G1ConfinedTrack-<Testbed>-v0``
+    for any testbed of the registry (``$CWBP_REGISTRY`` included), or
+    ``G1ConfinedTrack-v0`` and ``testbed=NAME``: ``dataset`` a path, registry name or
     `Dataset` (None: ``cwbp-g1-v2``); ``sequence`` restricts the plans to one contact
     sequence; ``config`` a `TrackConfig` or nested overrides
     (``{"reward": {"ee_weight": 3.0}}``); ``dr=False`` turns off all of Table I
@@ -82,7 +85,11 @@ class G1ConfinedTrackEnv(G1TrackBase):
     * v0: initial release (paper §IV-E, Tables I and II).
     """
 
-    def __init__(self, testbed: str, **kwargs: Any) -> None:
+    def __init__(self, testbed: str | None = None, **kwargs: Any) -> None:
+        if testbed is None:  # G1ConfinedTrack-v0 takes the testbed as an argument
+            from cwbp_gym.registry import list_testbeds
+
+            raise ValueError(f"give testbed=NAME; valid: {list_testbeds()}")
         super().__init__(testbed, **kwargs)
         cfg = self.config.observation
         self.observation_terms = {

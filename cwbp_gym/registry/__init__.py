@@ -5,41 +5,48 @@
 >>> seq = load_sequence("hole_step_over", knee_style="forward")
 
 Format: ``registry/README.md``. Location: `registry_dir` (``$CWBP_REGISTRY`` overrides).
+Importing this package reads nothing and imports only `location` (names from directory
+listings, used by env registration); the loader and the types load on first access.
 """
 
 from __future__ import annotations
 
-from cwbp_gym.registry.loader import (
-    ENV_VAR,
-    definition_hash,
-    definition_path,
-    list_sequences,
-    list_testbeds,
-    load_sequence,
-    load_testbed,
-    registry_dir,
-)
-from cwbp_gym.registry.types import (
-    FLOOR,
-    FRAME_GROUPS,
-    ConfinementSpec,
-    ContactSurface,
-    ContactTarget,
-    FreeRegion,
-    Goal,
-    KneeStyle,
-    NominalStart,
-    Obstacle,
-    Phase,
-    RenderView,
-    Sequence,
-    SpawnDomain,
-    Station,
-    Testbed,
-)
+import importlib
+from typing import Any
+
+from cwbp_gym.registry.location import ENV_VAR, registry_dir
 
 __all__ = [
     "ENV_VAR",
+    "FLOOR",
+    "FRAME_GROUPS",
+    "ConfinementSpec",
+    "ContactSurface",
+    "ContactTarget",
+    "FreeRegion",
+    "Goal",
+    "KneeStyle",
+    "NominalStart",
+    "Obstacle",
+    "Phase",
+    "RegistryCheck",
+    "RegistryWarning",
+    "RenderView",
+    "Sequence",
+    "SpawnDomain",
+    "Station",
+    "Testbed",
+    "check_registry",
+    "definition_hash",
+    "definition_path",
+    "list_sequences",
+    "list_testbeds",
+    "load_sequence",
+    "load_testbed",
+    "registry_dir",
+]
+
+_TYPES = (
     "FLOOR",
     "FRAME_GROUPS",
     "ConfinementSpec",
@@ -56,11 +63,26 @@ __all__ = [
     "SpawnDomain",
     "Station",
     "Testbed",
+)
+_LOADER = (
     "definition_hash",
     "definition_path",
     "list_sequences",
     "list_testbeds",
     "load_sequence",
     "load_testbed",
-    "registry_dir",
-]
+)
+#: Lazily loaded name -> its module.
+_LAZY: dict[str, str] = {
+    **dict.fromkeys(_TYPES, "cwbp_gym.registry.types"),
+    **dict.fromkeys(_LOADER, "cwbp_gym.registry.loader"),
+    "RegistryCheck": "cwbp_gym.registry.check",
+    "check_registry": "cwbp_gym.registry.check",
+    "RegistryWarning": "cwbp_gym.registry._parse",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,10 +1,13 @@
-"""Strict TOML field readers: every fault is a `RegistryError` naming file, entry and fault."""
+"""Strict TOML field readers: every fault is a `RegistryError` naming file, entry and fault;
+doubtful but valid content is a `RegistryWarning` of the same form."""
 
 from __future__ import annotations
 
 import hashlib
 import math
 import tomllib
+import warnings
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -12,8 +15,13 @@ from typing import Any
 import numpy as np
 
 from cwbp_gym.errors import RegistryError
+from cwbp_gym.registry.location import closest, did_you_mean
 
 _MISSING = object()
+
+
+class RegistryWarning(UserWarning):
+    """A registry file loads but looks wrong (e.g. an obstacle floating free of support)."""
 
 
 @dataclass(frozen=True)
@@ -28,9 +36,21 @@ class Ctx:
         sep = "" if not self.entry or key.startswith("[") else "."
         return Ctx(self.path, f"{self.entry}{sep}{key}")
 
-    def error(self, fault: str) -> RegistryError:
+    def message(self, fault: str) -> str:
         where = f" [{self.entry}]" if self.entry else ""
-        return RegistryError(f"{self.path}:{where} {fault}")
+        return f"{self.path}:{where} {fault}"
+
+    def error(self, fault: str) -> RegistryError:
+        return RegistryError(self.message(fault))
+
+    def warn(self, fault: str) -> None:
+        warnings.warn(RegistryWarning(self.message(fault)), stacklevel=2)
+
+
+def unknown_name(kind: str, name: str, valid: Iterable[str], of: str = "") -> str:
+    """The fault "unknown <kind> 'name'<of>; valid: [...]", with the closest valid name."""
+    names = sorted(valid)
+    return f"unknown {kind} {name!r}{of}; valid: {names}{did_you_mean(name, names)}"
 
 
 def read_toml(path: Path) -> tuple[dict[str, Any], str]:
@@ -47,13 +67,22 @@ def read_toml(path: Path) -> tuple[dict[str, Any], str]:
 
 
 def check_keys(table: dict[str, Any], ctx: Ctx, required: set[str], optional: set[str]) -> None:
-    """Fault on a missing required key or on any key not in ``required | optional``."""
+    """Fault on any key not in ``required | optional`` (naming the closest allowed key not
+    given: a misspelt key is reported as itself, not as the key it misses), then on a missing
+    required key."""
+    allowed = required | optional
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        free = allowed - set(table)
+        if len(unknown) == 1:
+            hint = did_you_mean(unknown[0], free)
+        else:
+            hints = [f"{k!r} for {u!r}" for u in unknown if (k := closest(u, free))]
+            hint = f" (did you mean {', '.join(hints)}?)" if hints else ""
+        raise ctx.error(f"unknown key(s) {unknown}{hint}; allowed: {sorted(allowed)}")
     missing = sorted(required - set(table))
     if missing:
         raise ctx.error(f"missing key(s) {missing}")
-    unknown = sorted(set(table) - required - optional)
-    if unknown:
-        raise ctx.error(f"unknown key(s) {unknown}; allowed: {sorted(required | optional)}")
 
 
 def table(parent: dict[str, Any], key: str, ctx: Ctx, default: Any = _MISSING) -> dict[str, Any]:

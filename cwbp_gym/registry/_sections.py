@@ -38,14 +38,14 @@ def start_spawn(data: dict, ctx: P.Ctx, domain: tuple) -> tuple[NominalStart, Sp
 
 
 def confinement(t: dict[str, Any], ctx: P.Ctx, domain: tuple) -> ConfinementSpec:
-    P.check_keys(t, ctx, {"paper_value", "stations"}, {"direction", "stance"})
+    P.check_keys(t, ctx, {"stations"}, {"direction", "stance", "paper_value"})
     direction = P.unit(P.array(t, "direction", ctx, (3,), [1.0, 0.0, 0.0]), ctx.at("direction"))
     if not np.allclose(direction, [1.0, 0.0, 0.0]):
         raise ctx.at("direction").error("only travel along +x is supported")
     stance = P.table(t, "stance", ctx, {})
     for j in stance:
         if j not in g1.JOINT_NAMES:
-            raise ctx.at("stance").error(f"unknown joint {j!r}")
+            raise ctx.at("stance").error(P.unknown_name("joint", j, g1.JOINT_NAMES))
         P.number(stance, j, ctx.at("stance"))
     stations = []
     for i, s in enumerate(P.table_list(t, "stations", ctx)):
@@ -57,11 +57,12 @@ def confinement(t: dict[str, Any], ctx: P.Ctx, domain: tuple) -> ConfinementSpec
         stations.append(Station(x=x, ground_z=P.number(s, "ground_z", c)))
     if not stations:
         raise ctx.at("stations").error("give at least one station")
+    ref = P.number(t, "paper_value", ctx, positive=True) if "paper_value" in t else None
     return ConfinementSpec(
         direction=tuple(direction.tolist()),  # type: ignore[arg-type]
         stance={j: float(v) for j, v in stance.items()},
         stations=tuple(stations),
-        paper_value=P.number(t, "paper_value", ctx, positive=True),
+        paper_value=ref,
     )
 
 
@@ -71,7 +72,7 @@ def joint_limits(t: dict[str, Any], ctx: P.Ctx) -> dict[str, tuple[float, float]
     out = {}
     for j in limits:
         if j not in g1.JOINT_NAMES:
-            raise ctx.at("joint_limits").error(f"unknown joint {j!r}")
+            raise ctx.at("joint_limits").error(P.unknown_name("joint", j, g1.JOINT_NAMES))
         out[j] = P.interval(limits, j, ctx.at("joint_limits"))
     return out
 

@@ -83,6 +83,16 @@ def interiors_intersect(
     return len(polytope_vertices(np.vstack([a1, a2]), np.concatenate([shrink1, shrink2]))) > 0
 
 
+def touching(
+    a1: np.ndarray, b1: np.ndarray, a2: np.ndarray, b2: np.ndarray, gap: float = 1e-4
+) -> bool:
+    """Whether two bounded polytopes meet or are at most about ``gap`` [m] apart (each is
+    grown by ``gap`` along its face normals): faces resting on each other count."""
+    grow1 = b1 + gap * np.linalg.norm(a1, axis=1)
+    grow2 = b2 + gap * np.linalg.norm(a2, axis=1)
+    return len(polytope_vertices(np.vstack([a1, a2]), np.concatenate([grow1, grow2]))) > 0
+
+
 def has_interior(vertices: np.ndarray) -> bool:
     """Whether a vertex set (m, 3) spans a solid (its affine hull is 3-dimensional)."""
     if len(vertices) < 4:

@@ -1,78 +1,64 @@
-"""The one loader of the registry: where it lives, what it holds, and typed loading.
+"""The one loader of the registry: what it holds, and typed loading.
 
-Location: ``$CWBP_REGISTRY`` if set, else the ``registry/`` folder at the repository root
-(next to the ``cwbp_gym`` package of an editable install). Every function also takes an
-explicit ``registry`` folder (with ``testbeds/`` and ``sequences/`` inside).
+Location (`registry_dir`): ``$CWBP_REGISTRY`` if set, else the ``registry/`` folder at the
+repository root. Every function also takes an explicit ``registry`` folder (with
+``testbeds/`` and ``sequences/`` inside). A broken file fails only the calls that need it:
+listing a testbed's sequences skips (with a `RegistryWarning`) the files it cannot read.
 """
 
 from __future__ import annotations
 
-import os
+import warnings
 from pathlib import Path
-from typing import Literal
 
-import cwbp_gym
 from cwbp_gym.errors import RegistryError
-from cwbp_gym.registry._parse import read_toml
-from cwbp_gym.registry.sequences import parse_sequence
+from cwbp_gym.registry import _parse as P
+from cwbp_gym.registry.location import FOLDERS, Kind, names, registry_dir
+from cwbp_gym.registry.sequences import parse_sequence, testbed_of
 from cwbp_gym.registry.testbeds import parse_testbed
 from cwbp_gym.registry.types import Sequence, Testbed
-
-ENV_VAR = "CWBP_REGISTRY"
-Kind = Literal["testbed", "sequence"]
-_FOLDER = {"testbed": "testbeds", "sequence": "sequences"}
-
-
-def registry_dir(registry: str | Path | None = None) -> Path:
-    """The registry folder: ``registry``, else ``$CWBP_REGISTRY``, else ``<repo>/registry``."""
-    if registry is not None:
-        root, why = Path(registry), "the registry argument"
-    elif os.environ.get(ENV_VAR):
-        root, why = Path(os.environ[ENV_VAR]), f"${ENV_VAR}"
-    else:
-        root = Path(cwbp_gym.__file__).resolve().parents[1] / "registry"
-        why = f"the repository next to cwbp_gym (set ${ENV_VAR} for an installed package)"
-    if not (root / "testbeds").is_dir():
-        raise RegistryError(f"{root}: no registry here (no testbeds/ folder); from {why}")
-    return root
-
-
-def _names(kind: Kind, registry: str | Path | None) -> list[str]:
-    return sorted(p.stem for p in (registry_dir(registry) / _FOLDER[kind]).glob("*.toml"))
 
 
 def definition_path(kind: Kind, name: str, registry: str | Path | None = None) -> Path:
     """The file defining testbed or sequence ``name``; names the valid ones if unknown."""
-    if kind not in _FOLDER:
-        raise RegistryError(f"unknown definition kind {kind!r}; valid: {sorted(_FOLDER)}")
-    path = registry_dir(registry) / _FOLDER[kind] / f"{name}.toml"
+    if kind not in FOLDERS:
+        raise RegistryError(f"unknown definition kind {kind!r}; valid: {sorted(FOLDERS)}")
+    folder = registry_dir(registry) / FOLDERS[kind]
+    path = folder / f"{name}.toml"
     if not path.is_file():
-        raise RegistryError(f"unknown {kind} {name!r}; valid: {_names(kind, registry)}")
+        raise RegistryError(f"{folder}: {P.unknown_name(kind, name, names(kind, registry))}")
     return path
 
 
 def definition_hash(kind: Kind, name: str, registry: str | Path | None = None) -> str:
     """sha256 of the definition file's bytes (datasets record it as provenance)."""
-    return read_toml(definition_path(kind, name, registry))[1]
+    return P.read_toml(definition_path(kind, name, registry))[1]
 
 
 def list_testbeds(registry: str | Path | None = None) -> list[str]:
-    """Names of all testbeds, sorted."""
-    return _names("testbed", registry)
+    """Names of all testbeds, sorted (their files are not read)."""
+    return names("testbed", registry)
 
 
 def list_sequences(testbed: str | None = None, registry: str | Path | None = None) -> list[str]:
-    """Names of all sequences (of ``testbed`` only, if given), sorted."""
-    names = _names("sequence", registry)
+    """Names of all sequences, sorted; with ``testbed``, those whose ``testbed`` entry names
+    it. Then a file that cannot be read or names no known testbed is skipped with a
+    `RegistryWarning` saying why (it belongs to no testbed; loading it raises)."""
+    seqs = names("sequence", registry)
     if testbed is None:
-        return names
+        return seqs
     definition_path("testbed", testbed, registry)
-    return [n for n in names if _testbed_of(n, registry) == testbed]
-
-
-def _testbed_of(sequence: str, registry: str | Path | None) -> str | None:
-    data = read_toml(definition_path("sequence", sequence, registry))[0]
-    return data.get("testbed")
+    testbeds = list_testbeds(registry)
+    out = []
+    for name in seqs:
+        path = definition_path("sequence", name, registry)
+        try:
+            data = P.read_toml(path)[0]
+            if testbed_of(data, P.Ctx(path), testbeds) == testbed:
+                out.append(name)
+        except RegistryError as exc:
+            warnings.warn(P.RegistryWarning(f"{exc} (skipped)"), stacklevel=2)
+    return out
 
 
 def load_testbed(name: str, registry: str | Path | None = None) -> Testbed:
@@ -85,5 +71,6 @@ def load_sequence(
 ) -> Sequence:
     """The validated `Sequence` ``name`` with ``knee_style`` (default: the file's default)."""
     root = registry_dir(registry)
-    seq = parse_sequence(definition_path("sequence", name, root), lambda t: load_testbed(t, root))
+    path = definition_path("sequence", name, root)
+    seq = parse_sequence(path, lambda t: load_testbed(t, root), list_testbeds(root))
     return seq if knee_style is None else seq.with_knee_style(knee_style)

@@ -3,12 +3,13 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from cwbp_gym.errors import RegistryError
 from cwbp_gym.registry import _parse as P
 from cwbp_gym.registry.types import (
     ContactTarget,
@@ -26,21 +27,26 @@ _TOP = {"name", "testbed", "description", "duration", "phases", "knee_styles"}
 _TOP_OPT = {"default_knee_style", "source"}
 
 
-def parse_sequence(path: Path, load_testbed: Callable[[str], Testbed]) -> Sequence:
-    """The `Sequence` defined by ``path`` (its default knee style applied)."""
+def parse_sequence(
+    path: Path, load_testbed: Callable[[str], Testbed], testbeds: Collection[str]
+) -> Sequence:
+    """The `Sequence` defined by ``path`` (its default knee style applied) on the testbed
+    ``load_testbed`` gives; ``testbeds`` are the registry's testbed names."""
     data, digest = P.read_toml(path)
     ctx = P.Ctx(path)
     P.check_keys(data, ctx, _TOP, _TOP_OPT)
     name = P.string(data, "name", ctx)
     if name != path.stem:
         raise ctx.at("name").error(f"{name!r} differs from the file name {path.stem!r}")
-    testbed = load_testbed(P.string(data, "testbed", ctx))
+    tb_name = testbed_of(data, ctx, testbeds)
+    try:
+        testbed = load_testbed(tb_name)
+    except RegistryError as exc:
+        raise ctx.at("testbed").error(f"testbed {tb_name!r} does not load: {exc}") from None
     styles = _knee_styles(P.table(data, "knee_styles", ctx), ctx.at("knee_styles"))
     default = P.string(data, "default_knee_style", ctx, next(iter(styles)))
     if default not in styles:
-        raise ctx.at("default_knee_style").error(
-            f"unknown knee style {default!r}; valid: {sorted(styles)}"
-        )
+        raise ctx.at("default_knee_style").error(P.unknown_name("knee style", default, styles))
     phases = _phases(P.table_list(data, "phases", ctx), ctx.at("phases"), testbed)
     duration = P.number(data, "duration", ctx, positive=True)
     total = sum(p.duration for p in phases)
@@ -61,6 +67,14 @@ def parse_sequence(path: Path, load_testbed: Callable[[str], Testbed]) -> Sequen
         raw_phases=phases,
     )
     return seq.with_knee_style(default)
+
+
+def testbed_of(data: dict[str, Any], ctx: P.Ctx, testbeds: Collection[str]) -> str:
+    """The sequence's ``testbed`` entry, checked against the registry's ``testbeds``."""
+    name = P.string(data, "testbed", ctx)
+    if name not in testbeds:
+        raise ctx.at("testbed").error(P.unknown_name("testbed", name, testbeds))
+    return name
 
 
 def _knee_styles(t: dict[str, Any], ctx: P.Ctx) -> dict[str, KneeStyle]:
@@ -84,9 +98,7 @@ def _knee_styles(t: dict[str, Any], ctx: P.Ctx) -> dict[str, KneeStyle]:
 def _frame(spec: dict[str, Any], c: P.Ctx) -> str:
     frame = P.string(spec, "frame", c)
     if frame not in g1.PLANNING_FRAMES:
-        raise c.at("frame").error(
-            f"unknown planning frame {frame!r}; valid: {sorted(g1.PLANNING_FRAMES)}"
-        )
+        raise c.at("frame").error(P.unknown_name("planning frame", frame, g1.PLANNING_FRAMES))
     return frame
 
 
@@ -94,8 +106,7 @@ def _on_surface(spec: dict[str, Any], c: P.Ctx, testbed: Testbed) -> tuple[str, 
     surface = P.string(spec, "surface", c)
     if surface not in testbed.surfaces:
         raise c.at("surface").error(
-            f"unknown surface {surface!r} of testbed {testbed.name!r}; "
-            f"valid: {sorted(testbed.surfaces)}"
+            P.unknown_name("surface", surface, testbed.surfaces, f" of testbed {testbed.name!r}")
         )
     pos = P.array(spec, "position", c, (3,))
     d = testbed.surfaces[surface].distance(pos)

@@ -12,6 +12,7 @@ import numpy as np
 from cwbp_gym.registry import _parse as P
 from cwbp_gym.registry import _sections as S
 from cwbp_gym.registry import geometry as G
+from cwbp_gym.registry.location import NAME_PATTERN
 from cwbp_gym.registry.types import (
     FLOOR,
     FRAME_GROUPS,
@@ -43,11 +44,17 @@ def parse_testbed(path: Path) -> Testbed:
     name = P.string(data, "name", ctx)
     if name != path.stem:
         raise ctx.at("name").error(f"{name!r} differs from the file name {path.stem!r}")
+    if not NAME_PATTERN.match(name):
+        raise ctx.at("name").error(
+            f"{name!r} is not a testbed name (a letter, then letters, digits or '_': it "
+            "becomes the env id G1ConfinedTrack-<name>-v0)"
+        )
     mu = P.number(data, "default_friction", ctx, positive=True)
     domain = _domain(P.table(data, "domain", ctx), ctx.at("domain"))
     obstacles = _obstacles(P.table(data, "obstacles", ctx), ctx.at("obstacles"), mu)
     allowed = _overlaps_allowed(data, ctx, obstacles)
     _check_overlaps(obstacles, allowed, ctx.at("obstacles"))
+    _check_support(obstacles, ctx.at("obstacles"))
     surfaces = _surfaces(P.table(data, "surfaces", ctx, {}), ctx.at("surfaces"), obstacles, mu)
     obstacles = _obstacle_friction(obstacles, surfaces, ctx.at("surfaces"))
     regions = _regions(P.table(data, "regions", ctx, {}), ctx.at("regions"), obstacles, domain)
@@ -150,6 +157,31 @@ def _check_overlaps(obstacles: dict[str, Obstacle], allowed: set, ctx: P.Ctx) ->
             )
 
 
+def _check_support(obstacles: dict[str, Obstacle], ctx: P.Ctx) -> None:
+    """Warn about obstacles reaching below the ground (z < 0) and about obstacles resting on
+    nothing: supported are those reaching the ground and, in turn, those touching a
+    supported one (a door's header on its side walls)."""
+    low = {n: float(o.vertices[:, 2].min()) for n, o in obstacles.items()}
+    for n, z in low.items():
+        if z < -G.TOL:
+            ctx.at(n).warn(f"reaches z = {z:.3f} m, below the ground (z = 0)")
+    supported = {n for n, z in low.items() if z <= G.TOL}
+    grew = True
+    while grew:
+        grew = False
+        for n, o in obstacles.items():
+            if n not in supported and any(
+                G.touching(o.A, o.b, obstacles[s].A, obstacles[s].b) for s in supported
+            ):
+                supported.add(n)
+                grew = True
+    for n in sorted(set(obstacles) - supported):
+        ctx.at(n).warn(
+            f"floats free of any support: its lowest point is at z = {low[n]:.3f} m and it "
+            "touches neither the ground nor an obstacle standing on it"
+        )
+
+
 def _surfaces(
     t: dict[str, Any], ctx: P.Ctx, obstacles: dict[str, Obstacle], mu: float
 ) -> dict[str, ContactSurface]:
@@ -161,9 +193,7 @@ def _surfaces(
         P.check_keys(spec, c, {"obstacle"}, {"face", "vertices", "normal", "friction"})
         on = P.string(spec, "obstacle", c)
         if on != FLOOR and on not in obstacles:
-            raise c.at("obstacle").error(
-                f"unknown obstacle {on!r}; valid: {sorted([FLOOR, *obstacles])}"
-            )
+            raise c.at("obstacle").error(P.unknown_name("obstacle", on, {FLOOR, *obstacles}))
         if "face" in spec:
             if on == FLOOR or "vertices" in spec:
                 raise c.error("give 'face' (obstacles only) or 'vertices' + 'normal', not both")

@@ -124,7 +124,8 @@ class ConfinementSpec:
     direction: tuple[float, float, float]  # direction of travel (unit)
     stance: dict[str, float]  # joint angles [rad] of the nominal stance (others 0)
     stations: tuple[Station, ...]  # candidate narrowest passages; the smallest E_ca wins
-    paper_value: float  # C_r reported in the paper (§V), for comparison only
+    #: reference C_r for comparison only (the shipped testbeds: the paper's, §V); None: none
+    paper_value: float | None = None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -257,7 +258,8 @@ class Sequence:
 
         if style not in self.knee_styles:
             raise RegistryError(
-                f"{self.path}: unknown knee style {style!r}; valid: {sorted(self.knee_styles)}"
+                f"{self.path}: [knee_styles] unknown knee style {style!r}; "
+                f"valid: {sorted(self.knee_styles)}"
             )
         return replace(
             self,

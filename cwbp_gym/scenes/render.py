@@ -5,6 +5,7 @@ backend: ``egl`` on GPUs and Mesa, ``osmesa`` with Debian's ``libosmesa6``).
 Markers: a sphere per contact target (feet yellow, palms red) and per goal (smaller;
 knees blue, torso green), with a short arrow along each contact's surface normal and a
 thin line joining each frame's successive targets; later phases are drawn more opaque.
+The marker, caption and offscreen-renderer helpers are shared with `cwbp_gym.plan_video`.
 """
 
 from __future__ import annotations
@@ -28,12 +29,16 @@ _COLOURS = {
 }
 
 
-def _colour(frame: str, alpha: float) -> np.ndarray:
+def frame_colour(frame: str, alpha: float) -> np.ndarray:
+    """RGBA (4,) float32 of a planning frame's kind (feet yellow, palms red, knees blue,
+    torso green) with opacity ``alpha``."""
     kind = next(k for k in _COLOURS if k in frame)
     return np.array([*_COLOURS[kind], alpha], dtype=np.float32)
 
 
-def _add(scene: mujoco.MjvScene, kind: int, size, pos, rgba) -> None:
+def add_marker(scene: mujoco.MjvScene, kind: int, size, pos, rgba) -> None:
+    """Append a user geom of type ``kind`` (``mjtGeom``), ``size`` (3,) [m] at ``pos`` (3,)
+    [m] to ``scene``; silently dropped once the scene is full."""
     if scene.ngeom >= scene.maxgeom:
         return
     mujoco.mjv_initGeom(
@@ -44,7 +49,10 @@ def _add(scene: mujoco.MjvScene, kind: int, size, pos, rgba) -> None:
     scene.ngeom += 1
 
 
-def _connect(scene: mujoco.MjvScene, kind: int, width: float, a, b, rgba) -> None:
+def add_connector(scene: mujoco.MjvScene, kind: int, width: float, a, b, rgba) -> None:
+    """Append a connector geom (``kind``: capsule, cylinder, line or arrow) of ``width`` [m]
+    from ``a`` to ``b`` (3,) [m] to ``scene`` (MuJoCo draws arrows to half way: see
+    `add_arrow`); dropped when the scene is full or the segment is shorter than 1 µm."""
     if scene.ngeom >= scene.maxgeom or np.linalg.norm(np.subtract(b, a)) < 1e-6:
         return
     geom = scene.geoms[scene.ngeom]
@@ -52,6 +60,14 @@ def _connect(scene: mujoco.MjvScene, kind: int, width: float, a, b, rgba) -> Non
     mujoco.mjv_connector(geom, kind, width, np.asarray(a, float), np.asarray(b, float))
     geom.emission = 0.5
     scene.ngeom += 1
+
+
+def add_arrow(scene: mujoco.MjvScene, width: float, tail, tip, rgba) -> None:
+    """Append an arrow of shaft ``width`` [m] from ``tail`` to ``tip`` (3,) [m] to ``scene``.
+    MuJoCo draws an ``mjGEOM_ARROW`` of length L over [0, L/2] (shaft to L/3, head to L/2;
+    ``render_gl3.c``), so the connector runs to ``tail + 2 (tip - tail)``."""
+    tail, tip = np.asarray(tail, float), np.asarray(tip, float)
+    add_connector(scene, mujoco.mjtGeom.mjGEOM_ARROW, width, tail, 2.0 * tip - tail, rgba)
 
 
 def add_sequence_markers(scene: mujoco.MjvScene, sequence: Sequence, start: dict) -> None:
@@ -62,28 +78,34 @@ def add_sequence_markers(scene: mujoco.MjvScene, sequence: Sequence, start: dict
     for phase in sequence.phases:
         alpha = 0.35 + 0.45 * (phase.index + 1) / n
         for c in phase.contacts:
-            _add(
+            add_marker(
                 scene,
                 mujoco.mjtGeom.mjGEOM_SPHERE,
                 [0.035, 0, 0],
                 c.position,
-                _colour(c.frame, alpha),
+                frame_colour(c.frame, alpha),
             )
             tip = c.position + 0.12 * c.normal
-            _connect(
-                scene, mujoco.mjtGeom.mjGEOM_ARROW, 0.008, c.position, tip, _colour(c.frame, 0.9)
+            add_connector(
+                scene,
+                mujoco.mjtGeom.mjGEOM_ARROW,
+                0.008,
+                c.position,
+                tip,
+                frame_colour(c.frame, 0.9),
             )
         for g in phase.goals:
-            rgba = _colour(g.frame, alpha)
-            _add(scene, mujoco.mjtGeom.mjGEOM_SPHERE, [0.025, 0, 0], g.position, rgba)
+            rgba = frame_colour(g.frame, alpha)
+            add_marker(scene, mujoco.mjtGeom.mjGEOM_SPHERE, [0.025, 0, 0], g.position, rgba)
             if g.frame in last:
-                _connect(
+                add_connector(
                     scene, mujoco.mjtGeom.mjGEOM_CAPSULE, 0.004, last[g.frame], g.position, rgba
                 )
             last[g.frame] = g.position
 
 
-def _caption(img: np.ndarray, lines: list[str]) -> np.ndarray:
+def caption_image(img: np.ndarray, lines: list[str]) -> np.ndarray:
+    """``img`` (H, W, 3) uint8 with ``lines`` of text on a dark band across its top."""
     from PIL import Image, ImageDraw
 
     im = Image.fromarray(img)
@@ -106,6 +128,21 @@ def _check_gl_backend() -> None:
         )
 
 
+def open_renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
+    """An offscreen `mujoco.Renderer` of ``width`` x ``height`` [px] (the model's offscreen
+    buffer is enlarged to fit); `CwbpError` naming the ``MUJOCO_GL`` fix if none opens."""
+    model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
+    model.vis.global_.offheight = max(model.vis.global_.offheight, height)
+    _check_gl_backend()
+    try:
+        return mujoco.Renderer(model, height=height, width=width)
+    except Exception as exc:  # mujoco raises several types when no GL context exists
+        raise CwbpError(
+            f"cannot render offscreen ({exc}); set MUJOCO_GL=egl (GPU or Mesa EGL) or "
+            "MUJOCO_GL=osmesa (apt install libosmesa6) before importing cwbp_gym"
+        ) from exc
+
+
 def render_testbed(
     testbed: Testbed | str,
     out: str | Path,
@@ -126,22 +163,13 @@ def render_testbed(
             f"sequence {seq.name!r} belongs to testbed {seq.testbed!r}, not {tb.name!r}"
         )
     model = build_scene_model(tb)
-    model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
-    model.vis.global_.offheight = max(model.vis.global_.offheight, height)
     if seq is not None:  # see the markers behind walls
         ids = env_geom_ids(model)
         model.geom_rgba[ids, 3] = np.minimum(model.geom_rgba[ids, 3], 0.7)
     data = mujoco.MjData(model)
     data.qpos[:] = nominal_qpos(model, tb)
     mujoco.mj_forward(model, data)
-    _check_gl_backend()
-    try:
-        renderer = mujoco.Renderer(model, height=height, width=width)
-    except Exception as exc:  # mujoco raises several types when no GL context exists
-        raise CwbpError(
-            f"cannot render offscreen ({exc}); set MUJOCO_GL=egl (GPU or Mesa EGL) or "
-            "MUJOCO_GL=osmesa (apt install libosmesa6) before importing cwbp_gym"
-        ) from exc
+    renderer = open_renderer(model, width, height)
     try:
         cam = mujoco.MjvCamera()
         cam.type = mujoco.mjtCamera.mjCAMERA_FREE
@@ -162,13 +190,14 @@ def render_testbed(
         from cwbp_gym.confinement import confinement
 
         c = confinement(tb)
-        lines = [f"{tb.name}: {tb.description}", f"C_r = {c.ratio:.2f} (paper {c.paper_value})"]
+        ref = "" if c.paper_value is None else f" (reference {c.paper_value:g})"
+        lines = [f"{tb.name}: {tb.description}", f"C_r = {c.ratio:.2f}{ref}"]
         if seq is not None:
             lines.append(
                 f"sequence {seq.name}: {seq.duration:g} s, {len(seq.phases)} phases, knees "
                 f"'{seq.knee_style}'  |  feet yellow, palms red, knees blue, torso green"
             )
-        img = _caption(img, lines)
+        img = caption_image(img, lines)
     path = Path(out)
     path.parent.mkdir(parents=True, exist_ok=True)
     Image.fromarray(img).quantize(colors=256, method=Image.Quantize.MEDIANCUT).save(

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import sys
 from collections.abc import Sequence
@@ -57,14 +58,23 @@ def journal_dir(out: Path) -> Path:
     return out.with_name(out.name + ".parts")
 
 
-def dataset_name_for(out: Path) -> str:
-    """``datasets/cwbp-g1-v1.h5`` -> ``cwbp-g1-v1`` (CwbpError if the stem is not name-vN)."""
-    if not DATASET_NAME_PATTERN.match(out.stem):
+def dataset_name_for(out: Path) -> tuple[str, str | None]:
+    """The dataset id for a build into ``out`` without ``--name``, and a note when it is not
+    the file's stem: ``datasets/cwbp-g1-v1.h5`` -> ``cwbp-g1-v1``; ``narrow.h5`` ->
+    ``narrow-v1`` (the stem, lower-cased, other characters as '-', then ``-v1``)."""
+    if DATASET_NAME_PATTERN.match(out.stem):
+        return out.stem, None
+    base = re.sub(r"[^a-z0-9_-]+", "-", out.stem.lower()).strip("-_")
+    name = f"{base}-v1"
+    if not DATASET_NAME_PATTERN.match(name):
         raise CwbpError(
-            f"cannot take a dataset name from {out.name!r}: "
-            "name the file like 'cwbp-g1-v1.h5' or pass --name"
+            f"cannot take a dataset name from {out.name!r}: name the file like "
+            "'cwbp-g1-v1.h5' or pass --name NAME-v1"
         )
-    return out.stem
+    return name, (
+        f"{out.name!r} is not named like a dataset id (name-vN): the dataset is named "
+        f"{name!r}; pass --name to choose another"
+    )
 
 
 def build_meta(desc: PlannerDescription, targets: Sequence[Target], name: str) -> DatasetMeta:

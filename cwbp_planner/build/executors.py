@@ -5,7 +5,10 @@
   dies (crash) or overruns `job_timeout` (hang, killed) is replaced; its job is
   resubmitted up to `max_retries` times, then reported as failed. Neither stops the rest.
   An exception raised by the job function is deterministic: reported, not retried.
-- `RayExecutor`: the same contract on a Ray cluster (``pip install 'cwbp[ray]'``).
+- `RayExecutor`: the same contract on a Ray cluster (``pip install 'cwbp[ray]'``). Each
+  node checks that its robot model hash (from the job module's ``describe_planner``) is
+  the driver's before it runs a job; a node that differs stops the build with a
+  `CwbpError` naming it (finished plans stay in the journal for ``--resume``).
 
 The job function is passed by import path and resolved inside each worker.
 """
@@ -19,6 +22,7 @@ import multiprocessing as mp
 import multiprocessing.connection as mpc
 import os
 import signal
+import socket
 import threading
 import time
 from collections.abc import Iterator, Sequence
@@ -27,7 +31,7 @@ from typing import Any
 
 from cwbp_gym.dataset import Plan
 from cwbp_gym.errors import CwbpError, MissingDependencyError
-from cwbp_planner.build.jobs import JobSpec, load_callable
+from cwbp_planner.build.jobs import JobSpec, describe_job_module, load_callable
 from cwbp_planner.threads import THREADS_ENV, threads_per_worker
 
 __all__ = ["Outcome", "ProcessExecutor", "RayExecutor", "SerialExecutor", "make_executor"]
@@ -238,14 +242,31 @@ class ProcessExecutor:
         return "crash", f"worker died (exit code {w.proc.exitcode})"
 
 
-def _ray_task(job_fn: str, spec: JobSpec) -> tuple[str, Any]:
+def _ray_task(job_fn: str, spec: JobSpec, robot_model_hash: str) -> tuple[str, Any]:
+    """One job on a Ray node; ("refused", why) when the node's robot model is not the
+    driver's (another `example-robot-data` or `cwbp` there would plan another robot)."""
     os.environ.setdefault(THREADS_ENV, "1")  # each task holds one CPU
+    try:
+        node_hash = _node_robot_model_hash(job_fn)
+    except Exception as exc:
+        return "error", f"{type(exc).__name__}: {exc}"
+    if node_hash != robot_model_hash:
+        return "refused", (
+            f"node {socket.gethostname()} has robot model {node_hash[:16]}, the driver "
+            f"{robot_model_hash[:16]}"
+        )
     return _run_one(_cached_callable(job_fn), spec)
 
 
 @functools.lru_cache(maxsize=4)
 def _cached_callable(job_fn: str) -> Any:
     return load_callable(job_fn)
+
+
+@functools.lru_cache(maxsize=4)
+def _node_robot_model_hash(job_fn: str) -> str:
+    """The robot model hash this process's job module reports (cached per worker)."""
+    return describe_job_module(job_fn).robot_model_hash
 
 
 def _require_ray() -> Any:
@@ -260,13 +281,14 @@ def _require_ray() -> Any:
 class RayExecutor:
     """Jobs as Ray tasks (one CPU each); retries and timeouts handled as in ProcessExecutor."""
 
-    address: str | None  # "auto", "ray://host:10001", or None for a local cluster
+    address: str | None  # "HOST:PORT" of a head node, "auto", "ray://host:10001", None: local
     job_timeout: float | None
     max_retries: int
 
     def run(self, specs: Sequence[JobSpec], job_fn: str) -> Iterator[Outcome]:
         ray = _require_ray()
-        ray.init(address=self.address, ignore_reinit_error=True, log_to_driver=False)
+        robot = describe_job_module(job_fn).robot_model_hash  # every node must match it
+        self._connect(ray)
         task = ray.remote(num_cpus=1, max_retries=0)(_ray_task)
         slots = max(1, int(ray.cluster_resources().get("CPU", 1)))
         pending = collections.deque((s, 1) for s in specs)
@@ -275,7 +297,8 @@ class RayExecutor:
             while pending or inflight:
                 while pending and len(inflight) < slots:
                     spec, attempt = pending.popleft()
-                    inflight[task.remote(job_fn, spec)] = (spec, attempt, time.monotonic())
+                    ref = task.remote(job_fn, spec, robot)
+                    inflight[ref] = (spec, attempt, time.monotonic())
                 ready, _ = ray.wait(list(inflight), num_returns=1, timeout=1.0)
                 now = time.monotonic()
                 for ref in list(inflight):
@@ -285,6 +308,8 @@ class RayExecutor:
                             kind, payload = ray.get(ref)
                         except ray.exceptions.RayError as exc:
                             kind, payload = "crash", f"{type(exc).__name__}: {exc}"
+                        if kind == "refused":
+                            raise _refusal(payload, job_fn)
                     elif self.job_timeout is not None and now - t0 > self.job_timeout:
                         ray.cancel(ref, force=True)
                         kind, payload = "timeout", f"no result after {now - t0:.1f} s"
@@ -298,6 +323,48 @@ class RayExecutor:
         finally:
             for ref in inflight:
                 ray.cancel(ref, force=True)
+
+    def _connect(self, ray: Any) -> None:
+        """`ray.init`, with a `CwbpError` that says how to fix a missing token or cluster
+        (checked first: Ray itself keeps retrying an address where nothing listens)."""
+        where = self.address or "a new local cluster"
+        if self.address not in (None, "auto") and not _listening(self.address):
+            raise CwbpError(
+                f"nothing answers at --address {self.address}: start the head node there with "
+                "`ray start --head --port PORT` (README: Scale-out) or fix the address"
+            )
+        try:
+            ray.init(address=self.address, ignore_reinit_error=True, log_to_driver=False)
+        except ray.exceptions.AuthenticationError:
+            raise CwbpError(
+                f"Ray refused the connection to {where}: this shell has no or another cluster "
+                "token; export RAY_AUTH_TOKEN=<the token the head node was started with> "
+                "(or copy the head's ~/.ray/auth_token here) and run again"
+            ) from None
+        except ConnectionError as exc:
+            raise CwbpError(
+                f"no Ray cluster at {where} ({exc}); start one with `ray start --head` "
+                "(README: Scale-out) or pass its address as --address HOST:PORT"
+            ) from None
+
+
+def _listening(address: str, timeout: float = 5.0) -> bool:
+    """Whether a TCP connection to ``[ray://]HOST:PORT`` opens within ``timeout`` [s]."""
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout):
+            return True
+    except (OSError, ValueError):
+        return False
+
+
+def _refusal(why: str, job_fn: str) -> CwbpError:
+    return CwbpError(
+        f"{why}: its plans would be for another robot, so the build stops. Install the "
+        "driver's cwbp and example-robot-data versions on every node (each node's "
+        f"{job_fn.rpartition(':')[0]}:describe_planner() must report the driver's "
+        "robot_model_hash), then run again with --resume: finished plans are kept"
+    )
 
 
 def make_executor(

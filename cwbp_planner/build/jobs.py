@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from cwbp_gym.dataset import Plan, RobotLayout
-from cwbp_gym.errors import CwbpError
+from cwbp_gym.errors import CwbpError, RegistryError
 
 __all__ = [
     "DEFAULT_JOB_FN",
@@ -248,18 +248,44 @@ def specs_by_id(specs: Sequence[JobSpec]) -> dict[str, JobSpec]:
     return {s.job_id: s for s in specs}
 
 
-def registry_targets(knee_styles: str = "default") -> list[Target]:
-    """Every testbed x sequence of the testbed registry, as build targets.
+def registry_targets(
+    knee_styles: str = "default", *, testbeds: Sequence[str] | None = None
+) -> list[Target]:
+    """Every testbed x sequence of the testbed registry (of ``testbeds`` only, if given), as
+    build targets.
 
     The one place `build-dataset` meets the registry loader (`cwbp_gym.registry`).
     ``knee_styles``: "default" plans each sequence's default knee style, "all" every
-    style the sequence offers.
+    style the sequence offers. With ``testbeds``, only their sequences are loaded: a
+    broken file elsewhere is skipped with a warning; without, every file must load.
     """
-    from cwbp_gym.registry import definition_hash, list_sequences, load_sequence, load_testbed
+    from cwbp_gym.registry import (
+        definition_hash,
+        list_sequences,
+        list_testbeds,
+        load_sequence,
+        load_testbed,
+    )
 
+    if testbeds is None:
+        names = list_sequences()
+    else:
+        known = list_testbeds()
+        unknown = [t for t in testbeds if t not in known]
+        if unknown:
+            raise RegistryError(f"unknown testbed(s) {unknown}; valid: {known}")
+        by_testbed = {t: list_sequences(t) for t in dict.fromkeys(testbeds)}
+        empty = [t for t, seqs in by_testbed.items() if not seqs]
+        if empty:
+            raise RegistryError(f"no contact sequence names testbed(s) {empty}")
+        names = sorted(n for seqs in by_testbed.values() for n in seqs)
     targets = []
-    for name in list_sequences():
-        seq = load_sequence(name)
+    for name in names:
+        try:
+            seq = load_sequence(name)
+        except RegistryError as exc:
+            hint = "" if testbeds else " (pass --testbeds to plan only the other testbeds)"
+            raise RegistryError(f"{exc}{hint}") from None
         tb = load_testbed(seq.testbed)
         styles = tuple(sorted(seq.knee_styles)) if knee_styles == "all" else (seq.knee_style,)
         targets.append(Target(
@@ -272,14 +298,14 @@ def registry_targets(knee_styles: str = "default") -> list[Target]:
 
 
 def resolve_targets(testbeds: Sequence[str] | None, targets_file: Path | None) -> list[Target]:
-    """Targets from `targets_file` (JSON list) or the registry, kept to `testbeds` if given."""
-    if targets_file is not None:
-        try:
-            targets = [Target.from_dict(d) for d in json.loads(targets_file.read_text())]
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise CwbpError(f"{targets_file}: not a valid targets file ({exc!r})") from None
-    else:
-        targets = registry_targets()
+    """Targets from `targets_file` (JSON list) or the registry (`registry_targets`), kept to
+    `testbeds` if given."""
+    if targets_file is None:
+        return registry_targets(testbeds=testbeds or None)
+    try:
+        targets = [Target.from_dict(d) for d in json.loads(targets_file.read_text())]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise CwbpError(f"{targets_file}: not a valid targets file ({exc!r})") from None
     if testbeds:
         known = sorted({t.testbed for t in targets})
         unknown = [t for t in testbeds if t not in known]

@@ -144,3 +144,57 @@ def test_clear_errors_for_bad_input(tmp_path: Path, capsys) -> None:
     )
     err = capsys.readouterr().err
     assert rc == 2 and "no_such_module" in err and "Traceback" not in err
+
+
+def test_build_names_the_dataset_from_any_stem(tmp_path: Path, capsys) -> None:
+    out = build(tmp_path, "narrow", 1, "--testbeds", "TiltedStairs")
+    assert read_meta(out).name == "narrow-v1"
+    assert (
+        "note: 'narrow.h5' is not named like a dataset id (name-vN): the dataset is named "
+        "'narrow-v1'; pass --name to choose another" in capsys.readouterr().out
+    )
+    out = build(tmp_path, "Narrow Plans", 1, "--testbeds", "TiltedStairs", "--name", "np-v3")
+    assert read_meta(out).name == "np-v3" and "note:" not in capsys.readouterr().out
+
+
+def _user_registry(tmp_path: Path, monkeypatch) -> Path:
+    spec = importlib.util.spec_from_file_location(
+        "user_registry_cli", Path(__file__).parents[1] / "cwbp_gym/registry/user_registry.py"
+    )
+    user = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(user)
+    root = user.make_user_registry(tmp_path / "registry")
+    monkeypatch.setenv("CWBP_REGISTRY", str(root))
+    return root
+
+
+def _registry_build(tmp_path: Path, *extra: str) -> int:
+    out = ["--out", str(tmp_path / "user-v1.h5"), "--overwrite"]
+    args = ["--executor", "serial", "--job-fn", fake.FAKE_JOB, "--no-progress", "--trials", "1"]
+    return main(["build-dataset", *out, *args, *extra])
+
+
+def test_build_plans_a_user_testbed_despite_a_broken_file(
+    tmp_path: Path, monkeypatch, capsys
+) -> None:
+    root = _user_registry(tmp_path, monkeypatch)
+    broken = root / "sequences" / "broken_step.toml"
+    broken.write_text('name = "broken_step"\ntestbed = "Hole"\n[phases\n')
+    with pytest.warns(UserWarning, match=rf"{broken}: not valid TOML .*\(skipped\)"):
+        assert _registry_build(tmp_path, "--testbeds", "Narrow") == 0
+    index = read_index(tmp_path / "user-v1.h5")
+    assert set(index["testbed"]) == {"Narrow"} and set(index["sequence"]) == {"narrow_step_over"}
+    assert _registry_build(tmp_path) == 2  # every testbed: the broken file is needed
+    err = capsys.readouterr().err
+    assert f"{broken}: not valid TOML" in err and "pass --testbeds" in err
+    text = (root / "sequences" / "narrow_step_over.toml").read_text()
+    broken.write_text(
+        text.replace("narrow_step_over", "broken_step").replace('"Narrow"', '"Narow"')
+    )
+    assert _registry_build(tmp_path, "--testbeds", "Narow") == 2
+    assert "unknown testbed(s) ['Narow']; valid: ['Hole', 'Narrow'," in capsys.readouterr().err
+    assert _registry_build(tmp_path) == 2
+    assert (
+        f"{broken}: [testbed] unknown testbed 'Narow'; valid: ['Hole', 'Narrow', "
+        "'ObstructedHole', 'TiltedStairs'] (did you mean 'Narrow'?)" in capsys.readouterr().err
+    )

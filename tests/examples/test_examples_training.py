@@ -87,10 +87,13 @@ def test_checkpoints_evaluate_and_other_sizes_are_refused(library, train_dataset
     assert png.stat().st_size > 0
     checkpoints = [path] + ([tmp_path / "policy.pt"] if library == "rsl_rl" else [])
     for ckpt in checkpoints:
-        rep = evaluate(HOLE, ckpt, episodes=1, dataset=train_dataset, progress=False)
+        trust = ckpt.name == "policy.pt"  # TorchScript is code: it loads only on trust
+        rep = evaluate(HOLE, ckpt, episodes=1, dataset=train_dataset, progress=False,
+                       trust_checkpoint=trust)  # fmt: skip
         assert rep["episodes"] == 1 and rep["policy"] == str(ckpt)
         with pytest.raises(CheckpointError, match=r"size 454.*has size 362"):
-            evaluate(HOLE, ckpt, episodes=1, dataset=train_dataset, config=SHORTER)
+            evaluate(HOLE, ckpt, episodes=1, dataset=train_dataset, config=SHORTER,
+                     trust_checkpoint=trust)  # fmt: skip
 
 
 @pytest.mark.slow

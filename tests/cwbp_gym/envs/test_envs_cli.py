@@ -15,7 +15,7 @@ def test_list(capsys) -> None:
 
 def test_subcommands_are_declared() -> None:
     names = [c.name for c in cli.CLI.commands]
-    assert names == ["testbeds", "render-testbed", "list", "replay", "evaluate"]
+    assert names == ["testbeds", "render-testbed", "list", "replay", "render-plan", "evaluate"]
     args = cli.build_parser().parse_args(["replay", "--env", "G1ConfinedTrack-Hole-v0",
                                           "--plan", "2"])  # fmt: skip
     assert args.command == "replay" and args.plan == "2"

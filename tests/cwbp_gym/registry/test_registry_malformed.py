@@ -4,10 +4,13 @@
 
 from __future__ import annotations
 
+import re
+import warnings
+
 import pytest
 
 from cwbp_gym.errors import RegistryError
-from cwbp_gym.registry import load_sequence, load_testbed
+from cwbp_gym.registry import RegistryWarning, load_sequence, load_testbed
 
 HOLE, OBST, STAIRS = (
     "testbeds/Hole.toml",
@@ -57,7 +60,8 @@ TESTBED_CASES = {
         HOLE,
         'obstacle = "sill"',
         'obstacle = "threshold"',
-        r"\[surfaces.sill_top.obstacle\] unknown obstacle 'threshold'; valid: \['floor', 'header'",
+        r"\[surfaces.sill_top.obstacle\] unknown obstacle 'threshold'; valid: \['floor', 'header'"
+        r".*\]$",
         "Hole",
     ),
     "face the obstacle lacks": (
@@ -109,11 +113,25 @@ TESTBED_CASES = {
         r"\[confinement.stance\] unknown joint 'left_elbow_pitch_joint'",
         "Hole",
     ),
-    "misspelt key": (
+    "misspelt key": (  # reported as itself, with the key it misses
         HOLE,
         "default_friction = 0.8",
-        "default_fricton = 0.8",
+        "default_frction = 0.8",
+        r"Hole.toml: unknown key\(s\) \['default_frction'\] \(did you mean 'default_friction'\?\)",
+        "Hole",
+    ),
+    "missing key": (
+        HOLE,
+        "default_friction = 0.8",
+        "",
         r"Hole.toml: missing key\(s\) \['default_friction'\]",
+        "Hole",
+    ),
+    "misspelt key in an entry": (
+        HOLE,
+        "size = [0.08, 0.765, 0.40]",
+        "sise = [0.08, 0.765, 0.40]",
+        r"\[obstacles.sill\] unknown key\(s\) \['sise'\] \(did you mean 'size'\?\)",
         "Hole",
     ),
     "extra key": (
@@ -153,7 +171,8 @@ SEQUENCE_CASES = {
     "unknown surface": (
         '{ frame = "left_palm", surface = "jamb_left"',
         '{ frame = "left_palm", surface = "jamb_lft"',
-        r"\[phases\[0\].goals\[0\].surface\] unknown surface 'jamb_lft' of testbed 'Hole'; valid: \[",
+        r"\[phases\[0\].goals\[0\].surface\] unknown surface 'jamb_lft' of testbed 'Hole'; valid: \[.*\] "
+        r"\(did you mean 'jamb_left'\?\)",
     ),
     "durations do not add up": (
         "duration = 12.0",
@@ -165,7 +184,22 @@ SEQUENCE_CASES = {
         '{ frame = "left_hand", surface',
         r"\[phases\[0\].goals\[0\].frame\] unknown planning frame 'left_hand'; valid: \[",
     ),
-    "unknown testbed": ('testbed = "Hole"', 'testbed = "Hatch"', r"unknown testbed 'Hatch'; valid"),
+    "unknown testbed": (
+        'testbed = "Hole"',
+        'testbed = "Hol"',
+        r"hole_step_over.toml: \[testbed\] unknown testbed 'Hol'; valid: \['Hole', 'ObstructedHole', "
+        r"'TiltedStairs'\] \(did you mean 'Hole'\?\)",
+    ),
+    "misspelt key": (
+        "duration = 12.0",
+        "durration = 12.0",
+        r"hole_step_over.toml: unknown key\(s\) \['durration'\] \(did you mean 'duration'\?\)",
+    ),
+    "testbed that does not load": (
+        'testbed = "Hole"',
+        'testbed = "TiltedStairs"',
+        None,
+    ),
     "target off its surface": (
         'surface = "jamb_left", position = [0.35, 0.3825, 0.95]',
         'surface = "jamb_left", position = [0.45, 0.3825, 0.95]',
@@ -204,6 +238,53 @@ SEQUENCE_CASES = {
 def test_malformed_sequence(case, mutate, registry_copy):
     old, new, message = SEQUENCE_CASES[case]
     mutate(OVER, old, new)
+    if case == "testbed that does not load":  # a broken testbed: both files are named
+        mutate(STAIRS, "default_friction", "default_frction")
+        message = (
+            r"hole_step_over.toml: \[testbed\] testbed 'TiltedStairs' does not load: .*"
+            r"TiltedStairs.toml: unknown key\(s\) \['default_frction'\]"
+        )
     with pytest.raises(RegistryError, match=message) as err:
         load_sequence("hole_step_over", registry_copy)
-    assert "hole_step_over.toml" in str(err.value) or "unknown testbed" in str(err.value)
+    assert str(err.value).startswith(str(registry_copy / OVER) + ":")
+
+
+# (file, TOML appended, expected warning (regex)): the file loads, with a warning
+WARNING_CASES = {
+    "obstacle below the ground": (
+        HOLE,
+        '[obstacles.pit_edge]\nkind = "box"\npos = [2.0, 0.0, 0.0]\nsize = [0.2, 0.2, 0.2]\n',
+        r"Hole.toml: \[obstacles.pit_edge\] reaches z = -0.100 m, below the ground \(z = 0\)",
+    ),
+    "obstacle floating free": (
+        HOLE,
+        '[obstacles.lamp]\nkind = "box"\npos = [2.0, 0.0, 2.0]\nsize = [0.1, 0.1, 0.1]\n',
+        r"Hole.toml: \[obstacles.lamp\] floats free of any support: its lowest point is at "
+        r"z = 1.950 m and it touches neither the ground nor an obstacle standing on it",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(WARNING_CASES))
+def test_doubtful_testbed_warns(case, registry_copy):
+    relpath, extra, message = WARNING_CASES[case]
+    path = registry_copy / relpath
+    path.write_text(path.read_text() + "\n" + extra)
+    with pytest.warns(RegistryWarning) as record:
+        tb = load_testbed(path.stem, registry_copy)
+    assert len(record) == 1 and re.search(message, str(record[0].message))
+    assert str(record[0].message).startswith(str(path) + ":") and len(tb.obstacles) == 5
+
+
+def test_testbed_name_must_fit_an_env_id(registry_copy):
+    text = (registry_copy / HOLE).read_text().replace('name = "Hole"', 'name = "Door-2"')
+    (registry_copy / "testbeds" / "Door-2.toml").write_text(text)
+    with pytest.raises(RegistryError, match=r"Door-2.toml: \[name\] 'Door-2' is not a testbed"):
+        load_testbed("Door-2", registry_copy)
+
+
+def test_shipped_testbeds_do_not_warn():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RegistryWarning)
+        for name in ("Hole", "ObstructedHole", "TiltedStairs"):
+            load_testbed(name)
