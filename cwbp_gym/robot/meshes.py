@@ -1,6 +1,12 @@
 """The G1's visual meshes as vertex arrays (binary STL read with NumPy; no mesh library).
 
-Used to fit and check the collision primitives and to compute silhouettes.
+Used to fit and check the collision primitives (silhouettes come from MuJoCo's own mesh
+vertices in `cwbp_gym.confinement`, convex hulls from ``scipy.spatial.ConvexHull``).
+Why not ``trimesh``: reading the 35 G1 STL files (14.5 MB, 145 018 unique vertices) takes
+5 ms here against 147 ms for ``trimesh.load(..., process=False)`` (plus 0.8 s to import
+trimesh); the rest of `read_stl_vertices` (590 ms in all) is the exact duplicate-vertex
+merge, which trimesh's own (``process=True``, 332 ms) replaces by a tolerance merge that
+changes the vertex count. The core package so keeps no mesh dependency.
 """
 
 from __future__ import annotations

@@ -3,8 +3,8 @@
 `validate` re-checks a file from its stored arrays: schema and checksums, shapes and
 finiteness, unit quaternions and normals, unilateral forces, inactive contacts carrying
 no force, and the stored feasibility metrics against values recomputed from the arrays
-(joint limits, torque limits, friction cones where the planner config names
-``friction_coefficient``, and the dynamics defect through a robot-model hook).
+(joint limits, torque limits, friction cones with μ from the
+registry's contact sequence, and the dynamics defect through a robot-model hook).
 """
 
 from __future__ import annotations
@@ -65,17 +65,45 @@ def recompute(plan: Plan, meta: DatasetMeta) -> dict[str, float]:
         out["torque_limit_violation"] = float(
             max(0.0, (np.abs(plan.tau) - np.asarray(lay.torque_limits)).max())
         )
-    mu = meta.planner_config.get("friction_coefficient")
-    if isinstance(mu, (int, float)) and plan.contact_forces is not None:
-        worst = 0.0
-        for j, ee in enumerate(lay.end_effectors):
-            n = plan.contact_normals[plan.phase_index[:-1], j]  # (T-1, 3)
-            f = plan.contact_forces[ee][:, :3]
-            fn = np.einsum("ij,ij->i", f, n)
-            ft = np.linalg.norm(f - fn[:, None] * n, axis=1)
-            worst = max(worst, float((ft - mu * fn).max(initial=0.0)))
-        out["friction_cone_violation"] = worst
+    cones = _sequence_contacts(plan)
+    if cones is not None and plan.contact_forces is not None:
+        out["friction_cone_violation"] = _cone_violation(plan, cones)
     return out
+
+
+def _sequence_contacts(plan: Plan) -> list[dict[str, tuple[np.ndarray, float]]] | None:
+    """Per phase, {frame: (surface rotation (3, 3), μ)} of the plan's contact sequence as
+    the registry defines it (μ from the testbed's surfaces), or None when the registry's
+    sequence is not the one the plan was made from (its definition hash differs)."""
+    from cwbp_gym.registry import load_sequence
+
+    try:
+        spec = json.loads(plan.job_spec)
+        seq = load_sequence(plan.sequence)
+    except (CwbpError, ValueError):
+        return None
+    if spec.get("sequence_hash") != seq.definition_hash:
+        return None
+    return [
+        {c.frame: (np.asarray(c.rotation), float(c.friction)) for c in ph.contacts}
+        for ph in seq.phases
+    ]
+
+
+def _cone_violation(plan: Plan, cones: list[dict[str, tuple[np.ndarray, float]]]) -> float:
+    """The largest contact-cone violation [N or N m] of the stored forces, by the
+    independent check's cone test (Coulomb cones, the feet's centre of pressure)."""
+    from cwbp_gym.robot import FOOT_FRAMES
+    from cwbp_planner.stage3.feasibility import cone_violation
+
+    worst = 0.0
+    for k, phase in enumerate(plan.phase_index[:-1]):
+        for frame, (rotation, mu) in cones[int(phase)].items():
+            wrench = np.zeros(6)
+            f = plan.contact_forces[frame][k]
+            wrench[: len(f)] = f
+            worst = max(worst, cone_violation(wrench, rotation, mu, frame in FOOT_FRAMES))
+    return worst
 
 
 def _physics(plan: Plan, meta: DatasetMeta) -> list[str]:
@@ -126,12 +154,13 @@ def validate(path: str | Path, *, dynamics_hook: str | None = None) -> Validatio
         else:
             report.problems.append(f"no checksum sidecar {sidecar_path(Path(path)).name}")
         hook = _hook(dynamics_hook, report)
-        if "friction_coefficient" not in meta.planner_config:
-            report.notes.append(
-                "friction cones not rechecked: planner_config has no friction_coefficient"
-            )
         for plan in iter_plans(path):
             report.n_plans += 1
+            if plan.contact_forces is not None and _sequence_contacts(plan) is None:
+                report.notes.append(
+                    f"plan {plan.job_id}: friction cones not rechecked: the registry's "
+                    f"sequence {plan.sequence!r} is not the one it was planned with"
+                )
             report.problems += [f"plan {plan.job_id}: {m}" for m in _check(plan, meta, hook)]
     except DatasetError as exc:
         report.problems.append(str(exc))

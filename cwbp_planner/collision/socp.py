@@ -17,6 +17,23 @@ refinement (QR of ``W⁻¹G`` where Cholesky fails), step lengths in the scaled 
 ``tol = 1e-10``; the proximity problems are scaled so that ``α = O(1)``). Where rounding
 stalls a problem first (W⁻¹ grows like ``μ^-1/2``), its best iterate is returned if it is
 within 100x of these, else `CollisionError`. **Cost.** 8-25 iterations, each ``O(N m n²)``.
+
+**Against Clarabel** (`benchmarks/bench_socp.py`: the normalised proximity SOCPs of
+`cwbp_planner.collision.conic`, one CPU core). µs per problem, this method vs Clarabel solving
+one problem per call through one reused solver (``update(A, b)``), both followed by the
+Newton refinement of `cwbp_planner.collision.newton`, which brings both to the same α̂:
+within 1e-11 of a tight (1e-12) Clarabel reference, 1e-9 at worst (Clarabel alone, at its
+default tolerances: 1e-8 to 1e-7)::
+
+    N (this / Clarabel)        1            10           100         1000
+    capsule-box             9070 / 724   1162 / 150   244 / 92     80 / 89
+    ellipsoid-ellipsoid     7376 / 687    799 / 130   138 / 67     55 / 63
+    box-polytope            7728 / 576   1026 / 264   184 / 139   105 / 146
+
+It is kept for the large batches a `PairSet` makes (one group per shape pair over every knot:
+N in the hundreds to thousands), where it is level with or faster than Clarabel without a
+per-problem Python loop; Clarabel is 1.3-13x faster below N ~ 300. Stage 2 runs no SOCP today
+(its proxies are spheres and capsules, the closed form of `cwbp_planner.collision.capsules`).
 """
 
 from __future__ import annotations

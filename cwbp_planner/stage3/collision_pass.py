@@ -14,26 +14,22 @@ from __future__ import annotations
 
 import numpy as np
 
-from cwbp_planner.stage3.collision_residual import signed_distances
+from cwbp_planner.stage3.collision_residual import pair_distances
 from cwbp_planner.stage3.config import Stage3Config
 from cwbp_planner.stage3.csqp import (
     PassStats,
+    StopTest,
     build_shooting_problem,
     make_solver,
     pass2_config,
     run_csqp,
-    solution,
 )
+from cwbp_planner.stage3.feasibility import check_plan
 from cwbp_planner.stage3.problem import RobotContext, Stage3Problem, pair_allowances
-from cwbp_planner.stage3.tolerances import PENETRATION_TOL
+from cwbp_planner.stage3.tolerances import DEFECT_TOL, PENETRATION_TOL
 
 #: Per knot, {pair id: (signed distance, bound)} [m].
 DistanceRows = list[dict[int, tuple[float, float]]]
-
-
-def pair_distances(ctx: RobotContext, q: np.ndarray, pair_ids: list[int]) -> np.ndarray:
-    """Signed distances [m] (len(pair_ids),) of geometry pairs at configuration ``q``."""
-    return signed_distances(ctx.model, ctx.model.createData(), ctx.geometry, q, pair_ids)
 
 
 def collision_candidates(ctx: RobotContext, cfg: Stage3Config) -> list[int]:
@@ -105,11 +101,32 @@ def pairs_near(ctx, cfg, problem, ts, xs, active) -> tuple[list[list[int]], Dist
     return union, effective_distances(ctx, cfg, problem, ts, xs, union)
 
 
+def feasible_test(ctx: RobotContext, cfg: Stage3Config, problem, ts) -> StopTest | None:
+    """The independent feasibility check of a solution as a CSQP stop test (None when
+    ``feasibility_check_every`` is 0)."""
+    if cfg.feasibility_check_every <= 0:
+        return None
+    kd, gate = cfg.contact_gains[1], cfg.feasibility_gap_gate * DEFECT_TOL
+
+    def feasible(solver) -> bool:
+        # The check recomputes the solver's own gaps: skip it while they are far above
+        # the accepted defect (it costs ~1 s on a 15 s plan).
+        if max(float(np.abs(f).max()) for f in solver.fs) > gate:
+            return False
+        xs, us = np.asarray(solver.xs), np.asarray(solver.us)
+        return check_plan(ctx, problem, ts, xs, us, kd=kd, dt=cfg.dt).feasible
+
+    return feasible
+
+
 def collision_pass(ctx, cfg, cfg2, problem, ts, xs, us, active, rounds: int, stats: PassStats):
     """Pass 2 from ``(xs, us)`` in ``rounds`` continuation rounds (1 = bounds at once):
     in round r of R the bound of a pair that starts at d < bound is d + r/R (bound − d),
     ``collision_round_iters`` CSQP iterations per early round and ``max_iter_pass2`` in the
-    last. Returns the solution and its shooting problem; ``stats`` sums the rounds."""
+    last, which stops at the first plan the independent check accepts. Returns the
+    solution; ``stats`` sums the rounds. Each round's problem and solver are dropped
+    before the next is built (a 375-knot problem with its solver holds ~1 GB)."""
+    stop = feasible_test(ctx, cfg, problem, ts)
     start = effective_distances(ctx, cfg, problem, ts, np.asarray(xs), active) if rounds > 1 else []
     for r in range(1, rounds + 1):
         lower = None
@@ -121,11 +138,14 @@ def collision_pass(ctx, cfg, cfg2, problem, ts, xs, us, active, rounds: int, sta
         solver = make_solver(shooting, cfg2)
         iters = cfg.max_iter_pass2 if r == rounds else cfg.collision_round_iters
         done, spent = stats.iterations, stats.solve_time
-        run_csqp(solver, xs, us, iters, stats, cfg, early_stop=r == rounds)
+        last = r == rounds
+        xs, us = run_csqp(
+            solver, xs, us, iters, stats, cfg, early_stop=last, stop=stop if last else None
+        )
         stats.iterations += done
         stats.solve_time += spent
-        xs, us = solution(solver)
-    return xs, us, shooting
+        shooting = solver = None
+    return xs, us
 
 
 def active_set_round(ctx, cfg, cfg2, problem, ts, start, st, xs, active, rounds, passes, r):
@@ -136,8 +156,9 @@ def active_set_round(ctx, cfg, cfg2, problem, ts, start, st, xs, active, rounds,
     by more than the accepted penetration, pass 2 runs again from pass 1 (``start``)
     with the pairs near either trajectory ("pass2_active_set", "pass2_active_set2",
     ...; ``rounds`` continuation rounds as the kept pass 2). Returns (stats, xs, us,
-    shooting, active) of the new pass when its deepest pair (of the union) is shallower
-    than the kept one's and its gaps within ``active_set_gap_ratio`` of them, else None."""
+    active) of the new pass when the independent check accepted it, or when its
+    deepest pair (of the union) is shallower than the kept one's and its gaps within
+    ``active_set_gap_ratio`` of them; else None."""
     union, kept_rows = pairs_near(ctx, cfg, problem, ts, xs, active)
     missed = [
         {p: db for p, db in row.items() if p not in constrained}
@@ -147,17 +168,14 @@ def active_set_round(ctx, cfg, cfg2, problem, ts, start, st, xs, active, rounds,
         return None
     name = "pass2_active_set" + ("" if r == 1 else str(r))
     st2 = passes.setdefault(name, PassStats(collision_constraints=sum(len(u) for u in union)))
-    xs2, us2, shooting2 = collision_pass(
-        ctx, cfg, cfg2, problem, ts, start[0], start[1], union, rounds, st2
-    )
+    xs2, us2 = collision_pass(ctx, cfg, cfg2, problem, ts, start[0], start[1], union, rounds, st2)
     # CSQP's norms sum over knots; the depths are per pair: compare the deepest pair of
     # the union in both plans, and keep the gaps bounded.
     new_rows = effective_distances(ctx, cfg, problem, ts, np.asarray(xs2), union)
-    if deepest(new_rows) < deepest(kept_rows) and st2.gap_norm <= max(
-        cfg.active_set_gap_ratio * st.gap_norm, cfg.pass2_retry_gap
-    ):
+    bounded = st2.gap_norm <= max(cfg.active_set_gap_ratio * st.gap_norm, cfg.pass2_retry_gap)
+    if st2.stopped_feasible or (deepest(new_rows) < deepest(kept_rows) and bounded):
         st.rejected = True
-        return st2, xs2, us2, shooting2, union
+        return st2, xs2, us2, union
     st2.rejected = True
     return None
 
@@ -166,13 +184,16 @@ def falls_back_to_pass1(ctx, cfg, problem, ts, st: PassStats, gap1: float, xs, a
     """Whether the pass-1 plan replaces the kept pass-2 plan (``st``, ``xs``, pairs
     ``active``): when CSQP left pass 2 far from dynamically consistent (gaps above
     ``max(fallback_gap_ratio gap1, fallback_gap_floor)``, the collision constraints
-    fighting the guides) *and* it is not collision-free (a pair, of those it constrained
+    fighting the guides; never when the independent check accepted it) *and* it is not
+    collision-free (a pair, of those it constrained
     or those near its own trajectory, deeper than the accepted penetration below its
     bound). A collision-free pass 2 is kept however large its gaps: the polish closes
     gaps, not penetrations (hole_step_on from (0.036, -0.047): pass 2 ended
     collision-free with gaps 9.9; replaced by pass 1, 14.7 cm deep, 100 polish iterations
     did not pull it out; polished from pass 2 it reached defect 1.5e-3)."""
-    if st.gap_norm <= max(cfg.fallback_gap_ratio * gap1, cfg.fallback_gap_floor):
+    if st.stopped_feasible or st.gap_norm <= max(
+        cfg.fallback_gap_ratio * gap1, cfg.fallback_gap_floor
+    ):
         return False
     return deepest(pairs_near(ctx, cfg, problem, ts, xs, active)[1]) > PENETRATION_TOL
 
@@ -181,7 +202,7 @@ def solve_pass2(ctx, cfg: Stage3Config, problem, ts, xs1, us1, passes: dict[str,
     """The collision pass from pass 1's ``(xs1, us1)``: one linearised pull-out, then (if
     CSQP ends far from consistent) the continuation; the attempt with the smaller gaps +
     violation is kept, the other marked rejected; then the active-set rounds and the
-    fallback to pass 1. Returns ``(xs, us, shooting)``, or None when no pair is near."""
+    fallback to pass 1. Returns ``(xs, us)``, or None when no pair is near."""
     active = active_collision_pairs(ctx, cfg, problem, ts, np.asarray(xs1))
     n_active = sum(len(a) for a in active)
     if not n_active:
@@ -193,12 +214,11 @@ def solve_pass2(ctx, cfg: Stage3Config, problem, ts, xs1, us1, passes: dict[str,
         if tried and (rounds <= 1 or _consistent(tried[-1][1], cfg.pass2_retry_gap)):
             break
         st = passes.setdefault(name, PassStats(collision_constraints=n_active))
-        xs_a, us_a, shooting_a = collision_pass(
-            ctx, cfg, cfg2, problem, ts, xs1, us1, active, rounds, st
-        )
-        tried.append((st.gap_norm + st.constraint_norm, st, xs_a, us_a, shooting_a))
-    best = min(tried, key=lambda a: a[0])
-    _, st, xs, us, shooting = best
+        xs_a, us_a = collision_pass(ctx, cfg, cfg2, problem, ts, xs1, us1, active, rounds, st)
+        tried.append((st.gap_norm + st.constraint_norm, st, xs_a, us_a))
+    # A plan the independent check accepted is kept; else the smaller gaps + violation.
+    best = min(tried, key=lambda a: (not a[1].stopped_feasible, a[0]))
+    _, st, xs, us = best
     for other in tried:
         other[1].rejected = other is not best
     rounds = 1 if best is tried[0] else cfg.collision_rounds
@@ -208,12 +228,14 @@ def solve_pass2(ctx, cfg: Stage3Config, problem, ts, xs1, us1, passes: dict[str,
         )
         if better is None:
             break
-        st, xs, us, shooting, active = better
+        st, xs, us, active = better
     if falls_back_to_pass1(ctx, cfg, problem, ts, st, gap1, xs, active):
         st.rejected = True
         xs, us = xs1, us1
-    return xs, us, shooting
+    return xs, us
 
 
 def _consistent(stats: PassStats, tol: float) -> bool:
-    return stats.gap_norm <= tol and stats.constraint_norm <= tol
+    """Whether a pass needs no retry: the independent check accepted its plan, or its
+    gaps and constraint violation are within ``tol``."""
+    return stats.stopped_feasible or (stats.gap_norm <= tol and stats.constraint_norm <= tol)

@@ -144,3 +144,9 @@ def distances_and_jacobians(
     pairs = PairSet(objects)
     d, witness, normal = pairs.distances(data)
     return d, pairs.jacobians(model, data, witness, normal) if jacobians else None
+
+
+def pair_distances(ctx, q: np.ndarray, pair_ids: Sequence[int]) -> np.ndarray:
+    """Signed distances [m] (len(pair_ids),) of geometry pairs of the robot context
+    ``ctx`` (`problem.RobotContext`) at configuration ``q``."""
+    return signed_distances(ctx.model, ctx.model.createData(), ctx.geometry, q, pair_ids)

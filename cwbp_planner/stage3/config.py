@@ -118,6 +118,16 @@ class Stage3Config:
     #: Pass 1 (dynamics, guides, limits; no collisions). False = the "w/o dyn pass"
     #: ablation: the collision pass starts from the seed.
     dynamic_pass: bool = True
+    #: Pass 1's solver: "csqp" — CSQP with the limits as hard constraints; "fddp" —
+    #: crocoddyl's SolverFDDP (no QP) on the pass-1 costs plus a quadratic barrier of
+    #: weight ``w_limit_barrier`` [1/rad², 1/(rad/s)²] on the joint position and velocity
+    #: limits (FDDP takes no constraints; torques are left to pass 2). FDDP's iteration
+    #: costs 0.21 s against CSQP's ~0.9 s and it closes the gaps (hole_step_over from
+    #: (0, 0): 1e-13 in 60 iterations, 12.6 s), but it leaves the limits 0.28 rad and the
+    #: torques 15 N m off, and pass 2 then ended infeasible after 96 iterations (150 s);
+    #: with the barrier at 1e4 and 100 iterations, pass 2's gaps ended at 6. CSQP ships.
+    pass1_solver: Literal["csqp", "fddp"] = "csqp"
+    w_limit_barrier: float = 1e3
     #: SQP iterations. Pass 1 closes its gaps to ~1e-6 in 40-60 iterations on the
     #: registry sequences (25 left gaps of 1-40); pass 2 needs ~40 from 8-11 cm deep.
     max_iter_pass1: int = 60
@@ -137,8 +147,20 @@ class Stage3Config:
     #: iterations, stop when gaps and constraint violation (CSQP's norms) are below
     #: ``early_stop_gap`` and the cost moved by less than ``early_stop_cost_rtol``
     #: (relative) since the last check. 0 = run the iteration budget (or CSQP's own KKT
-    #: test): shipped for pass 1 and pass 2, whose plans Table I measured.
+    #: test). Shipped 0: on hole_step_over from (0, 0) the early stop ended pass 1 at 50
+    #: iterations instead of 60, and pass 2 from there needed its continuation and a
+    #: polish: 264 s against 181 s (`benchmarks/bench_stage3_speed.py`). The polish stops
+    #: early by its own ``polish_early_stop_every``.
     early_stop_every: int = 0
+    #: Pass 2 and the polish run the independent feasibility check (`feasibility`, ~1 s)
+    #: every ``feasibility_check_every`` CSQP iterations and stop at the first feasible
+    #: plan: what the pipeline accepts is that check, not CSQP's KKT (pass 2 of
+    #: hole_step_over was feasible at iteration 25 of its 40). 0 = never.
+    feasibility_check_every: int = 5
+    #: The check runs only when CSQP's largest gap is within this factor of the accepted
+    #: dynamics defect (the check recomputes those gaps, so it would fail otherwise): on
+    #: hole_step_over unguarded checks cost 14 s of 180 (~1 s each).
+    feasibility_gap_gate: float = 10.0
     #: Wall-clock cap [s] of one CSQP solve call (a pass, or one pass-2 round): a safety
     #: net for runaway passes (a pass 2 of hole_step_on took 10 min with the merit line
     #: search); normal passes take 20-130 s here. It makes a capped plan depend on the

@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import crocoddyl
@@ -32,6 +33,7 @@ class PassStats:
     gap_norm: float = float("nan")  # dynamics gaps left by the multiple-shooting solve
     rejected: bool = False  # its plan was not kept (pass 1, or another pass, was)
     collision_constraints: int = 0
+    stopped_feasible: bool = False  # ended by the independent feasibility check
 
 
 @dataclass
@@ -57,16 +59,52 @@ def make_solver(problem: crocoddyl.ShootingProblem, cfg: Stage3Config) -> mim_so
     return solver
 
 
+#: A stop test on the solver's current iterate: True ends the run (the plan is feasible).
+StopTest = Callable[[object], bool]
+
+
+class _StopCallback(mim_solvers.CallbackAbstract):
+    """Runs ``stop`` on the solver's iterate every ``every`` iterations; when it returns
+    True, ends the solve after this iteration (by exhausting its time budget: CSQP checks
+    it each iteration), so the iterates are those of an uninterrupted run. Chunked
+    ``solve`` calls are not: each call starts its QP from a fresh equality-QP guess."""
+
+    def __init__(self, stop: StopTest, every: int):
+        mim_solvers.CallbackAbstract.__init__(self)
+        self.stop, self.every, self.fired, self.done = stop, every, False, 0
+
+    def __call__(self, solver, *args) -> None:
+        self.done += 1
+        if self.done % self.every == 0 and self.stop(solver):
+            # The iterate that passed; the solver may take one more step before it stops.
+            self.fired, self.solution = True, solution(solver)
+            solver.max_solve_time = 1e-12
+
+
 def run_csqp(
-    solver, xs, us, max_iter: int, stats: PassStats, cfg: Stage3Config, early_stop: bool = True
-) -> None:
+    solver,
+    xs,
+    us,
+    max_iter: int,
+    stats: PassStats,
+    cfg: Stage3Config,
+    early_stop: bool = True,
+    stop: StopTest | None = None,
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """``max_iter`` CSQP iterations from ``(xs, us)`` within ``cfg.max_solve_time`` [s];
     with ``early_stop`` and ``cfg.early_stop_every`` > 0, in chunks of that many, stopping
     once the gaps and constraint violation are below ``cfg.early_stop_gap`` and the cost
     changed by less than ``cfg.early_stop_cost_rtol`` over the last chunk (CSQP's KKT test
     rarely fires on these problems: converged plans spent 30 of their 60 iterations on
-    1e-5 cost changes). Fills ``stats``; the solution is ``solver.xs`` / ``solver.us``."""
+    1e-5 cost changes); with ``stop``, also every ``cfg.feasibility_check_every``
+    iterations (a solver callback), stopping when it returns True. Fills ``stats`` and
+    returns the solution (copies): the iterate the stop test accepted, else the
+    solver's last."""
     chunk = cfg.early_stop_every if early_stop else 0
+    callback = None
+    if stop is not None and cfg.feasibility_check_every > 0:
+        callback = _StopCallback(stop, cfg.feasibility_check_every)
+        solver.setCallbacks([callback])
     t0 = time.perf_counter()
     done, previous, converged = 0, None, False
     while done < max_iter:
@@ -78,6 +116,9 @@ def run_csqp(
         solver.max_solve_time = left
         converged = bool(solver.solve(list(xs), list(us), n, False))
         done += int(solver.iter)
+        if callback is not None and callback.fired:
+            stats.stopped_feasible = True
+            break
         if converged or chunk <= 0:
             break
         # A call that accepted no step is called again from the same point: the QP's
@@ -88,16 +129,15 @@ def run_csqp(
         # until the time cap.
         xs, us = solver.xs, solver.us
         cost = float(solver.cost)
-        consistent = max(solver.gap_norm, solver.constraint_norm) <= cfg.early_stop_gap
-        if consistent and previous is not None:
-            if abs(previous - cost) <= cfg.early_stop_cost_rtol * max(abs(cost), 1e-12):
-                break
+        if early_stop and _stalled(cfg, previous, cost, solver.gap_norm, solver.constraint_norm):
+            break
         previous = cost
     stats.converged = converged
     stats.solve_time = time.perf_counter() - t0
     stats.iterations = done
     stats.kkt, stats.constraint_norm = float(solver.KKT), float(solver.constraint_norm)
     stats.gap_norm = float(solver.gap_norm)
+    result = callback.solution if callback is not None and callback.fired else solution(solver)
     log.info(
         "CSQP: %d iterations in %.1f s, converged %s, KKT %.2e, constraints %.2e, gaps %.2e",
         stats.iterations,
@@ -107,6 +147,34 @@ def run_csqp(
         stats.constraint_norm,
         stats.gap_norm,
     )
+    return result
+
+
+def _stalled(cfg: Stage3Config, previous: float | None, cost: float, gaps, violation) -> bool:
+    """The early-stop rule: consistent (gaps and violation ≤ ``early_stop_gap``) and the
+    cost moved by at most ``early_stop_cost_rtol`` (relative) since the last check."""
+    if previous is None or max(gaps, violation) > cfg.early_stop_gap:
+        return False
+    return abs(previous - cost) <= cfg.early_stop_cost_rtol * max(abs(cost), 1e-12)
+
+
+def run_fddp(problem: crocoddyl.ShootingProblem, xs, us, stats: PassStats, cfg: Stage3Config):
+    """Pass 1 with crocoddyl's FDDP: up to ``cfg.max_iter_pass1`` iterations in one call
+    (FDDP takes no constraints; the problem carries the limit barriers). One call, not
+    chunks: each new call restarts FDDP's step-length and regularisation schedule, and on
+    hole_step_over ten 10-iteration calls left gaps 0.19 where one 80-iteration call
+    closed them to 1e-13. Returns the solver; fills ``stats``."""
+    solver = crocoddyl.SolverFDDP(problem)
+    t0 = time.perf_counter()
+    stats.converged = bool(solver.solve(list(xs), list(us), cfg.max_iter_pass1, False))
+    stats.iterations = int(solver.iter)
+    stats.solve_time = time.perf_counter() - t0
+    stats.gap_norm, stats.constraint_norm = float(solver.ffeas), float("nan")
+    log.info(
+        "FDDP: %d iterations in %.1f s, gaps %.2e", stats.iterations, stats.solve_time,
+        stats.gap_norm,
+    )  # fmt: skip
+    return solver
 
 
 def solution(solver) -> tuple[list[np.ndarray], list[np.ndarray]]:
@@ -121,9 +189,12 @@ def build_shooting_problem(
     ts: np.ndarray,
     pairs_per_knot: list[list[int]] | None = None,
     lower_per_knot: list[dict[int, float] | None] | None = None,
+    *,
+    limit_barrier: bool = False,
 ) -> crocoddyl.ShootingProblem:
     """The shooting problem on knot times ``ts`` [s]: per knot, the collision pair ids it
-    constrains and optional lower bounds [m] overriding their margins."""
+    constrains and optional lower bounds [m] overriding their margins; ``limit_barrier``:
+    the joint limits as barrier costs too (`problem.knot_model`)."""
     pairs_per_knot = pairs_per_knot or [[] for _ in ts]
     lower_per_knot = lower_per_knot or [None for _ in ts]
     models = [
@@ -135,6 +206,7 @@ def build_shooting_problem(
             terminal=k == len(ts) - 1,
             collision_pairs=pairs_per_knot[k],
             collision_lower=lower_per_knot[k],
+            limit_barrier=limit_barrier,
         )
         for k, t in enumerate(ts)
     ]

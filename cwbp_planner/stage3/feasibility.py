@@ -27,7 +27,7 @@ import numpy as np
 import pinocchio as pin
 
 from cwbp_gym.robot import g1
-from cwbp_planner.stage3.collision_pass import pair_distances
+from cwbp_planner.stage3.collision_residual import pair_distances
 from cwbp_planner.stage3.problem import FOOT_HALF_SIZE, RobotContext, Stage3Problem, pair_allowances
 from cwbp_planner.stage3.tolerances import CONE_TOL, DEFECT_TOL, LIMIT_TOL, PENETRATION_TOL
 

@@ -16,6 +16,7 @@ import numpy as np
 from cwbp_planner.stage3.collision_pass import (
     active_collision_pairs,
     effective_distances,
+    feasible_test,
     union_pairs,
 )
 from cwbp_planner.stage3.config import Stage3Config
@@ -27,7 +28,6 @@ from cwbp_planner.stage3.csqp import (
     make_solver,
     pass2_config,
     run_csqp,
-    solution,
 )
 from cwbp_planner.stage3.feasibility import FeasibilityReport, check_plan
 from cwbp_planner.stage3.problem import RobotContext, Stage3Problem
@@ -109,8 +109,8 @@ def polish_stage3(
     solver = make_solver(shooting, cfgp)
     n_active = sum(len(a) for a in active) if active else 0
     stats = PassStats(collision_constraints=n_active)
-    run_csqp(solver, xs, us, cfg.polish_iters, stats, cfgp)
-    xs, us = solution(solver)
+    stop = feasible_test(ctx, cfg, problem, ts)
+    xs, us = run_csqp(solver, xs, us, cfg.polish_iters, stats, cfgp, stop=stop)
     return dataclasses.replace(
         result,
         xs=np.asarray(xs),

@@ -199,10 +199,13 @@ def knot_model(
     terminal: bool = False,
     collision_pairs: Sequence[int] = (),
     collision_lower: Mapping[int, float] | None = None,
+    limit_barrier: bool = False,
 ) -> crocoddyl.IntegratedActionModelEuler:
     """The action model of the knot at time ``t`` [s] (``collision_pairs``: geometry pair
     ids constrained at this knot, hard: signed distance ≥ lower bound; ``collision_lower``
-    overrides a pair's lower bound [m], the margin less its contact allowance)."""
+    overrides a pair's lower bound [m], the margin less its contact allowance;
+    ``limit_barrier``: the joint limits also as a quadratic-barrier cost of weight
+    ``w_limit_barrier``, for solvers that ignore constraints)."""
     state, nu, m = ctx.state, ctx.actuation.nu, ctx.model
     k_phase = problem.phase_at(t)
     phase = problem.phases[k_phase]
@@ -229,7 +232,17 @@ def knot_model(
         crocoddyl.CostModelResidual(state, crocoddyl.ActivationModelWeightedQuad(wx**2), xreg),
         cfg.w_xreg_terminal if terminal else cfg.w_xreg,
     )
-    constraints.addConstraint("joint_limits", _limits_constraint(ctx))
+    limits = _limits_constraint(ctx)
+    constraints.addConstraint("joint_limits", limits)
+    if limit_barrier:
+        barrier = crocoddyl.ActivationModelQuadraticBarrier(
+            crocoddyl.ActivationBounds(limits.lb, limits.ub)
+        )
+        costs.addCost(
+            "joint_limits_barrier",
+            crocoddyl.CostModelResidual(state, barrier, limits.residual),
+            cfg.w_limit_barrier,
+        )
     if not terminal:
         u = crocoddyl.ResidualModelControl(state, nu)
         costs.addCost("u_reg", crocoddyl.CostModelResidual(state, u), cfg.w_ureg)

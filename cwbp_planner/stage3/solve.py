@@ -1,9 +1,10 @@
-"""Stage 3 solve: ``mim_solvers.SolverCSQP`` in two passes (paper §IV-D).
+"""Stage 3 solve: two passes (paper §IV-D).
 
 Pass 1 tracks the guides under dynamics, limits and (barrier or hard) friction, without
-collision constraints. Pass 2 (`collision_pass`) rebuilds the problem with the
-signed-distance constraints of every pair that comes within ``collision_activation`` of
-contact at a knot of the pass-1 solution, and warm-starts a new solver from pass 1.
+collision constraints: crocoddyl's FDDP with the limits as barriers, or CSQP with them
+hard. Pass 2 (`collision_pass`, CSQP) rebuilds the problem with the signed-distance
+constraints of every pair that comes within ``collision_activation`` of contact at a knot
+of the pass-1 solution, and warm-starts a new solver from pass 1.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from cwbp_planner.stage3.csqp import (
     contact_forces,
     make_solver,
     run_csqp,
+    run_fddp,
     solution,
 )
 from cwbp_planner.stage3.problem import RobotContext, Stage3Problem
@@ -53,15 +55,21 @@ def solve_stage3(
         xs, us = [np.array(x) for x in pass1[0]], [np.array(u) for u in pass1[1]]
     elif cfg.dynamic_pass:
         stats = passes.setdefault("pass1", PassStats())
-        solver = make_solver(shooting, cfg)
-        run_csqp(solver, xs, us, cfg.max_iter_pass1, stats, cfg)
-        xs, us = solution(solver)
+        if cfg.pass1_solver == "fddp":
+            barriers = build_shooting_problem(ctx, cfg, problem, ts, limit_barrier=True)
+            xs, us = solution(run_fddp(barriers, xs, us, stats, cfg))
+        else:
+            solver = make_solver(shooting, cfg)
+            xs, us = run_csqp(solver, xs, us, cfg.max_iter_pass1, stats, cfg)
+            solver = None  # its data (~0.5 GB on a 15 s plan) is not needed again
 
     if cfg.self_collision or cfg.environment_collision:
         pass2 = solve_pass2(ctx, cfg, problem, ts, xs, us, passes)
         if pass2 is not None:
-            xs, us, shooting = pass2
+            xs, us = pass2
 
+    # The contact forces depend on the contact models and the state only: the pass-1
+    # problem gives those of any pass.
     frames = sorted({c.frame for p in problem.phases for c in p.contacts})
     return Stage3Result(
         t=ts,

@@ -66,11 +66,13 @@ def problem(ctx, *, palm_shift: float = 0.0, ik_collisions: bool = True) -> Stag
 
 # Tight QPs and enough SQP iterations to converge on this small problem (the defaults
 # trade QP accuracy for speed on long plans); the merit line search, the balanced seed
-# and the early stop, under which it converges (the filter stalls here at KKT 0.1).
+# and the early stop, under which it converges (the filter stalls here at KKT 0.1); no
+# feasibility stop, so the passes' own mechanics decide where they end.
 CFG = Stage3Config(
     line_search="merit",
     seed="balanced",
     early_stop_every=10,
+    feasibility_check_every=0,
     self_collision=False,
     environment_collision=False,
     max_qp_iters=200,

@@ -154,7 +154,7 @@ def test_active_set_round_adds_the_pairs_pass_two_missed(ctx, flat):
         ctx, cfg, cfg2, problem, ts, start, blind, pass1.xs, [[] for _ in ts], 1, passes, 1
     )
     assert out is not None and blind.rejected and not passes["pass2_active_set"].rejected
-    st, xs, us, _, active = out
+    st, xs, us, active = out
     assert active == active_collision_pairs(ctx, cfg, problem, ts, pass1.xs)
     after = check_plan(
         ctx, problem, ts, np.asarray(xs), np.asarray(us), kd=cfg.contact_gains[1], dt=cfg.dt
@@ -188,3 +188,23 @@ def test_pass_one_replaces_a_gappy_pass_two_only_when_it_collides(ctx, flat):
         assert falls_back_to_pass1(*args, gappy, 1e-6, plan.xs, none) == collides
         assert not falls_back_to_pass1(*args, consistent, 1e-6, plan.xs, none)
         assert not falls_back_to_pass1(*args, gappy, 1.0, plan.xs, none)  # gaps within 100x
+
+
+@pytest.mark.parametrize("solver", ["fddp", "csqp"])
+def test_pass_one_solver_is_a_choice_and_both_give_a_feasible_plan(ctx, flat, solver):
+    """Pass 1 with FDDP (limits as barriers) or CSQP (limits hard), then the collision
+    pass with the feasibility stop: both plans pass the independent check, and the FDDP
+    pass 1 reports FDDP's gaps."""
+    problem = flat.problem(ctx, palm_shift=0.11)
+    cfg = dataclasses.replace(
+        flat.CFG, pass1_solver=solver, self_collision=True, feasibility_check_every=5
+    )
+    result = solve_stage3(problem, cfg, ctx)
+    assert result.passes["pass1"].iterations > 0
+    assert result.passes["pass1"].gap_norm < 1e-2
+    kept = [s for n, s in result.passes.items() if n != "pass1" and not s.rejected]
+    report = check_plan(
+        ctx, problem, result.t, result.xs, result.us, kd=cfg.contact_gains[1], dt=cfg.dt
+    )
+    assert report.feasible, report.reason
+    assert kept and kept[-1].stopped_feasible

@@ -25,10 +25,21 @@ class FakeSolver:
         self.gap_norm, self.constraint_norm, self.KKT = 1.0, 1.0, 1.0
         self.max_solve_time = 0.0
 
+        self.callbacks = []
+
+    def setCallbacks(self, callbacks):
+        self.callbacks = list(callbacks)
+
     def solve(self, xs, us, n, is_feasible):
         accepted = self.steps[min(self.calls, len(self.steps) - 1)]
         self.calls += 1
-        self.iter = min(accepted, n)
+        self.iter = 0
+        for _ in range(min(accepted, n)):  # CSQP: an iteration, then the callbacks
+            self.iter += 1
+            for cb in self.callbacks:
+                cb(self)
+            if self.max_solve_time < 1e-9:  # the budget a callback exhausted
+                break
         return False
 
 
@@ -60,3 +71,24 @@ def test_run_without_early_stop_calls_the_solver_once():
     run_csqp(solver, [0.0], [0.0], 60, stats, CFG, early_stop=False)
     assert solver.calls == 1
     assert stats.iterations == 0
+
+
+def test_feasibility_stop_ends_at_the_first_check_after_the_plan_becomes_feasible():
+    """A plan that the stop test accepts from iteration k on ends at the first check
+    after k (every ``feasibility_check_every`` iterations, in one solver call); one it
+    never accepts runs to the budget."""
+    cfg = dataclasses.replace(CFG, early_stop_every=0, feasibility_check_every=5)
+    for k, expected in ((12, 15), (5, 5), (1, 5)):
+        solver, checks = FakeSolver([100]), []
+
+        def feasible(s, checks=checks, k=k):
+            checks.append(s.iter)
+            return s.iter >= k
+
+        stats = PassStats()
+        run_csqp(solver, [0.0], [0.0], 40, stats, cfg, stop=feasible)
+        assert stats.iterations == expected and stats.stopped_feasible
+        assert checks == list(range(5, expected + 1, 5)) and solver.calls == 1
+    solver, stats = FakeSolver([100]), PassStats()
+    run_csqp(solver, [0.0], [0.0], 40, stats, cfg, stop=lambda s: False)
+    assert stats.iterations == 40 and not stats.stopped_feasible and solver.calls == 1

@@ -1,0 +1,86 @@
+"""Stage-3 speed: one full plan per (sequence, spawn) and Stage-3 setting, in one
+process, one plan at a time: "before" (CSQP pass 1, no early stop, no feasibility stop:
+the settings of the first Table I run), "stops" (the same with the early stop and the
+feasibility stop), "fddp" (FDDP pass 1 with limit barriers, and the stops) and "shipped"
+(the `Stage3Config` defaults). Prints one markdown table: the verdict, wall time [s] per
+stage, each run's time as a ratio of the "before" run of the same plan, the iterations
+per pass, and the process's peak resident memory so far [GB].
+
+    .venv/bin/python benchmarks/bench_stage3_speed.py [--sequences hole_step_over ...]
+        [--spawns 0,0 0.02,-0.03] [--configs before,stops,fddp]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import gc
+import os
+import platform
+import resource
+import time
+
+from cwbp_planner.pipeline import pipeline_config, plan
+from cwbp_planner.stage3 import Stage3Config
+
+#: The Stage-3 settings before the speed work (the plans of the first Table I run).
+BEFORE = Stage3Config(pass1_solver="csqp", early_stop_every=0, feasibility_check_every=0)
+CONFIGS = {
+    "before": BEFORE,
+    "stops": Stage3Config(pass1_solver="csqp", early_stop_every=10, feasibility_check_every=5),
+    "feasible-stop": Stage3Config(
+        pass1_solver="csqp", early_stop_every=0, feasibility_check_every=5
+    ),
+    "fddp": Stage3Config(pass1_solver="fddp", early_stop_every=10, feasibility_check_every=5),
+    "shipped": Stage3Config(),
+}
+
+
+def _row(name: str, sequence: str, xy, seconds: float, result, base: float | None) -> str:
+    p = result.plan
+    iters = {k.removeprefix("stage3_"): v for k, v in p.solver_iterations.items() if "stage3" in k}
+    stage3 = p.solve_times.get("stage3", float("nan"))
+    guide = sum(v for k, v in p.solve_times.items() if k != "stage3")
+    verdict = "feasible" if p.feasibility.feasible else p.feasibility.reason[:40]
+    ratio = f"{seconds / base:.2f}" if base else "1.00"
+    its = ", ".join(f"{k} {v}" for k, v in iters.items())
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20  # KiB -> GiB
+    return (
+        f"| {sequence} | ({xy[0]:+.3f}, {xy[1]:+.3f}) | {name} | {verdict} | {seconds:.0f} | "
+        f"{guide:.1f} | {stage3:.0f} | {ratio} | {its} | {peak:.1f} |"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sequences", nargs="+", default=["hole_step_over"])
+    ap.add_argument("--spawns", nargs="+", default=["0,0"], help="x,y [m] offsets")
+    ap.add_argument("--configs", default="before,stops,fddp")
+    args = ap.parse_args()
+    names = args.configs.split(",")
+    print(f"{platform.node()}, {os.cpu_count()} CPUs, one plan at a time\n")
+    print("| sequence | spawn [m] | Stage 3 | verdict | total [s] | guide [s] | stage 3 [s] "
+          "| ratio | iterations | peak RSS [GB] |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for sequence in args.sequences:
+        for spawn in args.spawns:
+            xy = tuple(float(v) for v in spawn.split(","))
+            base = None
+            for name in names:
+                cfg = dataclasses.replace(pipeline_config("full"), stage3=CONFIGS[name])
+                t0 = time.perf_counter()
+                result = plan(_testbed(sequence), sequence, xy, None, cfg)
+                seconds = time.perf_counter() - t0
+                print(_row(name, sequence, xy, seconds, result, base), flush=True)
+                base = seconds if name == "before" else base
+                gc.collect()
+
+
+def _testbed(sequence: str) -> str:
+    from cwbp_gym.registry import load_sequence
+
+    return load_sequence(sequence).testbed
+
+
+if __name__ == "__main__":
+    main()
