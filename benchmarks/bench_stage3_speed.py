@@ -32,6 +32,7 @@ CONFIGS = {
         pass1_solver="csqp", early_stop_every=0, feasibility_check_every=5
     ),
     "fddp": Stage3Config(pass1_solver="fddp", early_stop_every=10, feasibility_check_every=5),
+    "joint-rows": Stage3Config(feasibility_check_every=5, limit_rows="joints"),
     "shipped": Stage3Config(),
 }
 

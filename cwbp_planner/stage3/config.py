@@ -106,6 +106,11 @@ class Stage3Config:
     ik_com_weight_braced: float = 10.0
     self_collision: bool = True
     environment_collision: bool = True
+    #: Rows of the joint-limit constraint: "state" — joint position and velocity limits
+    #: on the full state difference (66 rows, 12 of them unbounded); "joints" — joint
+    #: position limits alone (27 rows, `limit_residual`; the velocity limits are left to
+    #: the independent check, which still measures them).
+    limit_rows: Literal["state", "joints"] = "state"
 
     #: Seed torques: "quasi-static" — crocoddyl's minimum-norm ``quasiStatic`` (no cones,
     #: no limits: 2-3.6x the wrists' limits at palm contacts; shipped, with the filter line

@@ -23,6 +23,7 @@ from cwbp_gym.robot import g1
 from cwbp_gym.robot.collision_model import REFINED_SET
 from cwbp_planner.stage3.collision_residual import ResidualModelCollisionDistances
 from cwbp_planner.stage3.config import Stage3Config
+from cwbp_planner.stage3.limit_residual import ResidualModelJointPositions
 
 FOOT_HALF_SIZE = tuple(REFINED_SET.by_name()["left_foot"].half[:2])  # [m] support rectangle
 
@@ -136,9 +137,14 @@ def contact_primitives(frame: str) -> set[str]:
     return {p.name for p in REFINED_SET.primitives if p.parent == link}
 
 
-def _limits_constraint(ctx: RobotContext) -> crocoddyl.ConstraintModelResidual:
-    """Joint position and velocity limits as bounds on ``diff(x_neutral, x)``."""
+def _limits_constraint(ctx: RobotContext, rows: str = "state") -> crocoddyl.ConstraintModelResidual:
+    """Joint position and velocity limits as bounds on ``diff(x_neutral, x)`` ("state"),
+    or joint position limits alone on ``q[7:]`` ("joints", `limit_residual`)."""
     m, nu = ctx.model, ctx.actuation.nu
+    if rows == "joints":
+        residual = ResidualModelJointPositions(ctx.state, nu)
+        lo, hi = m.lowerPositionLimit[7:], m.upperPositionLimit[7:]
+        return crocoddyl.ConstraintModelResidual(ctx.state, residual, lo, hi)
     x_neutral = np.concatenate([pin.neutral(m), np.zeros(m.nv)])
     inf = np.full(6, np.inf)
     lb = np.concatenate([-inf, m.lowerPositionLimit[7:], -inf, -m.velocityLimit[6:]])
@@ -232,7 +238,7 @@ def knot_model(
         crocoddyl.CostModelResidual(state, crocoddyl.ActivationModelWeightedQuad(wx**2), xreg),
         cfg.w_xreg_terminal if terminal else cfg.w_xreg,
     )
-    limits = _limits_constraint(ctx)
+    limits = _limits_constraint(ctx, cfg.limit_rows)
     constraints.addConstraint("joint_limits", limits)
     if limit_barrier:
         barrier = crocoddyl.ActivationModelQuadraticBarrier(
