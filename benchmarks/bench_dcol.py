@@ -36,7 +36,8 @@ from cwbp_planner.collision.coal_bridge import to_coal
 from cwbp_planner.collision.rotations import random_rotations
 
 
-def _shapes() -> dict[str, object]:
+def bench_shapes() -> dict[str, object]:
+    """The benchmark's shapes, one of each kind (also used by `bench_socp.py`)."""
     pts = np.random.default_rng(7).normal(size=(14, 3)) * np.array([0.09, 0.12, 0.07])
     return {
         "sphere": Sphere(0.06),
@@ -123,7 +124,7 @@ def main() -> None:
         "--pairs", nargs="*", default=None, help="rows to run, e.g. sphere-capsule (default: all)"
     )
     args = parser.parse_args()
-    shapes = _shapes()
+    shapes = bench_shapes()
     names = list(shapes)
     pairs = [(a, b) for i, a in enumerate(names) for b in names[i:]]
     if args.pairs:

@@ -30,25 +30,15 @@ from collections.abc import Callable
 import clarabel
 import numpy as np
 import scipy.sparse as sp
+from bench_dcol import bench_shapes  # the same shapes (run as a script from benchmarks/)
 
-from cwbp_planner.collision import Box, Capsule, Ellipsoid, Polytope, Sphere
+from cwbp_planner.collision import Capsule
 from cwbp_planner.collision.conic import conic_rows
 from cwbp_planner.collision.newton import newton_refine
 from cwbp_planner.collision.rotations import random_rotations
 from cwbp_planner.collision.socp import SocpSolution, solve_socp
 
 _DEFAULT_PAIRS = ["sphere-box", "capsule-box", "ellipsoid-ellipsoid", "box-polytope"]
-
-
-def _shapes() -> dict[str, object]:
-    pts = np.random.default_rng(7).normal(size=(14, 3)) * np.array([0.09, 0.12, 0.07])
-    return {
-        "sphere": Sphere(0.06),
-        "capsule": Capsule(0.12, 0.45),
-        "ellipsoid": Ellipsoid.from_semi_axes([0.06, 0.12, 0.2]),
-        "box": Box([0.05, 0.1, 0.15]),
-        "polytope": Polytope.from_vertices(pts - pts.mean(axis=0)),
-    }
 
 
 def _problems(shape_a, shape_b, n: int, seed: int = 0) -> tuple:
@@ -149,7 +139,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3, help="timing repeats (best is kept)")
     parser.add_argument("--pairs", nargs="*", default=_DEFAULT_PAIRS, help="e.g. capsule-box")
     args = parser.parse_args()
-    shapes = _shapes()
+    shapes = bench_shapes()
     header = [
         "pair",
         "N",
