@@ -7,7 +7,7 @@ stage, each run's time as a ratio of the "before" run of the same plan, the iter
 per pass, and the process's peak resident memory so far [GB].
 
     .venv/bin/python benchmarks/bench_stage3_speed.py [--sequences hole_step_over ...]
-        [--spawns 0,0 0.02,-0.03] [--configs before,stops,fddp]
+        [--spawns 0,0 0.02,-0.03] [--configs before,feasible-stop,joint-rows,fddp,stops]
 """
 
 from __future__ import annotations
@@ -56,7 +56,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sequences", nargs="+", default=["hole_step_over"])
     ap.add_argument("--spawns", nargs="+", default=["0,0"], help="x,y [m] offsets")
-    ap.add_argument("--configs", default="before,stops,fddp")
+    ap.add_argument("--configs", default="before,feasible-stop")
     args = ap.parse_args()
     names = args.configs.split(",")
     print(f"{platform.node()}, {os.cpu_count()} CPUs, one plan at a time\n")
