@@ -32,8 +32,7 @@ import numpy as np
 import scipy.sparse as sp
 from bench_dcol import bench_shapes  # the same shapes (run as a script from benchmarks/)
 
-from cwbp_planner.collision import Capsule
-from cwbp_planner.collision.conic import conic_rows
+from cwbp_planner.collision.conic import normalised_problem
 from cwbp_planner.collision.newton import newton_refine
 from cwbp_planner.collision.rotations import random_rotations
 from cwbp_planner.collision.socp import SocpSolution, solve_socp
@@ -48,18 +47,7 @@ def _problems(shape_a, shape_b, n: int, seed: int = 0) -> tuple:
     u = rng.normal(size=(n, 3))
     dhat = kappa * u / np.linalg.norm(u, axis=1, keepdims=True)
     ra, rb = random_rotations(rng, n), random_rotations(rng, n)
-    ga = int(isinstance(shape_a, Capsule) and shape_a.length > 0.0)
-    gb = int(isinstance(shape_b, Capsule) and shape_b.length > 0.0)
-    n_var = 4 + ga + gb
-    rows_a = conic_rows(shape_a, np.zeros((n, 3)), ra, n_var, 4)
-    rows_b = conic_rows(shape_b, dhat, rb, n_var, 4 + ga)
-    g = np.concatenate([rows_a[0], rows_b[0], rows_a[2], rows_b[2]], axis=1)
-    h = np.concatenate([rows_a[1], rows_b[1], rows_a[3], rows_b[3]], axis=1)
-    n_lp = rows_a[0].shape[1] + rows_b[0].shape[1]
-    n_soc = (rows_a[2].shape[1] + rows_b[2].shape[1]) // 4
-    c = np.zeros(n_var)
-    c[3] = 1.0
-    return c, g, h, n_lp, n_soc
+    return normalised_problem(shape_a, shape_b, ra, rb, dhat)[:5]
 
 
 def _numpy(c, g, h, n_lp, n_soc) -> np.ndarray:

@@ -78,6 +78,25 @@ def conic_rows(
     return g_lp, h_lp, g_soc, h_soc
 
 
+def normalised_problem(
+    shape_a: Shape, shape_b: Shape, rot_a: np.ndarray, rot_b: np.ndarray, dhat: np.ndarray
+) -> tuple:
+    """The batched SOCP ``min α`` of ``N`` poses with shape a at the origin and shape b at
+    ``dhat`` (N, 3) [the normalised offset]: ``(c, G (N, m, n), h (N, m), n_lp, n_soc,
+    (shape a's LP rows, shape a's SOC rows))``."""
+    ga = _n_gamma(shape_a)
+    n_var = 4 + ga + _n_gamma(shape_b)
+    rows_a = conic_rows(shape_a, np.zeros_like(dhat), rot_a, n_var, 4)
+    rows_b = conic_rows(shape_b, dhat, rot_b, n_var, 4 + ga)
+    g = np.concatenate([rows_a[0], rows_b[0], rows_a[2], rows_b[2]], axis=1)
+    h = np.concatenate([rows_a[1], rows_b[1], rows_a[3], rows_b[3]], axis=1)
+    n_lp = rows_a[0].shape[1] + rows_b[0].shape[1]
+    n_soc = (rows_a[2].shape[1] + rows_b[2].shape[1]) // 4
+    c = np.zeros(n_var)
+    c[3] = 1.0
+    return c, g, h, n_lp, n_soc, (rows_a[0].shape[1], rows_a[2].shape[1])
+
+
 def socp_proximity(
     shape_a: Shape,
     shape_b: Shape,
@@ -103,20 +122,10 @@ def socp_proximity(
     dhat = np.where(
         coincident[:, None], [kappa, 0.0, 0.0], d * (kappa / np.where(coincident, 1.0, dn))[:, None]
     )
-    ga, gb = _n_gamma(shape_a), _n_gamma(shape_b)
-    n_var = 4 + ga + gb
-    rows_a = conic_rows(shape_a, np.zeros_like(pa), ra, n_var, 4)
-    rows_b = conic_rows(shape_b, dhat, rb, n_var, 4 + ga)
-    g = np.concatenate([rows_a[0], rows_b[0], rows_a[2], rows_b[2]], axis=1)
-    h = np.concatenate([rows_a[1], rows_b[1], rows_a[3], rows_b[3]], axis=1)
-    n_lp = rows_a[0].shape[1] + rows_b[0].shape[1]
-    n_soc = (rows_a[2].shape[1] + rows_b[2].shape[1]) // 4
-    c = np.zeros(n_var)
-    c[3] = 1.0
+    c, g, h, n_lp, n_soc, (la, sa) = normalised_problem(shape_a, shape_b, ra, rb, dhat)
     sol, _ = newton_refine(c, g, h, n_lp, n_soc, solve_socp(c, g, h, n_lp, n_soc, tol=tol))
 
     # Shape a owns LP rows [0, la) and SOC rows [n_lp, n_lp + sa); shape b the rest.
-    la, sa = rows_a[0].shape[1], rows_a[2].shape[1]
     mask_a = np.zeros(g.shape[1], dtype=bool)
     mask_a[:la] = True
     mask_a[n_lp : n_lp + sa] = True
