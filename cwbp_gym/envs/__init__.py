@@ -8,10 +8,8 @@ development datasets. Heavy modules load on first attribute access.
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
-
 from cwbp_gym.envs.registration import DEFAULT_DATASET, ENV_IDS, env_id
+from cwbp_gym.lazy import lazy_exports
 
 __all__ = [
     "DEFAULT_DATASET",
@@ -29,7 +27,4 @@ _LAZY = {
 }
 
 
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        return getattr(importlib.import_module(_LAZY[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = lazy_exports(__name__, _LAZY)

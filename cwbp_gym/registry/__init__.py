@@ -11,40 +11,9 @@ listings, used by env registration); the loader and the types load on first acce
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
-
-from cwbp_gym.registry.location import ENV_VAR, registry_dir
-
-__all__ = [
-    "ENV_VAR",
-    "FLOOR",
-    "FRAME_GROUPS",
-    "ConfinementSpec",
-    "ContactSurface",
-    "ContactTarget",
-    "FreeRegion",
-    "Goal",
-    "KneeStyle",
-    "NominalStart",
-    "Obstacle",
-    "Phase",
-    "RegistryCheck",
-    "RegistryWarning",
-    "RenderView",
-    "Sequence",
-    "SpawnDomain",
-    "Station",
-    "Testbed",
-    "check_registry",
-    "definition_hash",
-    "definition_path",
-    "list_sequences",
-    "list_testbeds",
-    "load_sequence",
-    "load_testbed",
-    "registry_dir",
-]
+from cwbp_gym.lazy import lazy_exports
+from cwbp_gym.registry.location import ENV_VAR as ENV_VAR
+from cwbp_gym.registry.location import registry_dir as registry_dir
 
 _TYPES = (
     "FLOOR",
@@ -81,8 +50,5 @@ _LAZY: dict[str, str] = {
     "RegistryWarning": "cwbp_gym.registry._parse",
 }
 
-
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        return getattr(importlib.import_module(_LAZY[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__all__ = sorted(["ENV_VAR", "registry_dir", *_LAZY])
+__getattr__ = lazy_exports(__name__, _LAZY)

@@ -4,8 +4,7 @@ its library only when used."""
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from cwbp_gym.lazy import lazy_exports
 
 __all__ = ["PolicyObservation", "RslRlVecEnv", "make_sb3_vec_env"]
 
@@ -16,7 +15,4 @@ _LAZY = {
 }
 
 
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        return getattr(importlib.import_module(_LAZY[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = lazy_exports(__name__, _LAZY)

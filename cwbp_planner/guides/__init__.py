@@ -13,8 +13,7 @@ CasADi) for the pipeline and the plan readers.
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from cwbp_gym.lazy import lazy_exports
 
 _EXPORTS = {
     "GuideConfig": "cwbp_planner.guides.stage1",
@@ -28,11 +27,4 @@ _EXPORTS = {
 }
 
 __all__ = sorted(_EXPORTS)
-
-
-def __getattr__(name: str) -> Any:
-    try:
-        module = _EXPORTS[name]
-    except KeyError:
-        raise AttributeError(f"module 'cwbp_planner.guides' has no attribute {name!r}") from None
-    return getattr(importlib.import_module(module), name)
+__getattr__ = lazy_exports(__name__, _EXPORTS)
