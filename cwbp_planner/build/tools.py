@@ -13,6 +13,7 @@ import json
 from collections import defaultdict
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +39,9 @@ DEFAULT_DYNAMICS_HOOK = "cwbp_planner.pipeline:dynamics_defect"
 DynamicsHook = Callable[[Plan, DatasetMeta], float]
 TOL = 1e-6  # absolute tolerance of recomputed metrics and unit norms [m, rad, N, N m]
 RTOL = 1e-3
+
+#: Per phase of a sequence, {frame: (surface rotation (3, 3), μ)}.
+Contacts = tuple[dict[str, tuple[np.ndarray, float]], ...]
 
 
 @dataclass
@@ -71,26 +75,36 @@ def recompute(plan: Plan, meta: DatasetMeta) -> dict[str, float]:
     return out
 
 
-def _sequence_contacts(plan: Plan) -> list[dict[str, tuple[np.ndarray, float]]] | None:
+def _sequence_contacts(plan: Plan) -> Contacts | None:
     """Per phase, {frame: (surface rotation (3, 3), μ)} of the plan's contact sequence as
     the registry defines it (μ from the testbed's surfaces), or None when the registry's
     sequence is not the one the plan was made from (its definition hash differs)."""
+    try:
+        spec = json.loads(plan.job_spec)
+    except ValueError:
+        return None
+    return _registry_contacts(plan.sequence, spec.get("sequence_hash"))
+
+
+@lru_cache(maxsize=64)
+def _registry_contacts(sequence: str, sequence_hash: str | None) -> Contacts | None:
+    """`_sequence_contacts` per (sequence, definition hash): a dataset's plans share a few
+    sequences, whose files are read once."""
     from cwbp_gym.registry import load_sequence
 
     try:
-        spec = json.loads(plan.job_spec)
-        seq = load_sequence(plan.sequence)
-    except (CwbpError, ValueError):
+        seq = load_sequence(sequence)
+    except CwbpError:
         return None
-    if spec.get("sequence_hash") != seq.definition_hash:
+    if sequence_hash != seq.definition_hash:
         return None
-    return [
+    return tuple(
         {c.frame: (np.asarray(c.rotation), float(c.friction)) for c in ph.contacts}
         for ph in seq.phases
-    ]
+    )
 
 
-def _cone_violation(plan: Plan, cones: list[dict[str, tuple[np.ndarray, float]]]) -> float:
+def _cone_violation(plan: Plan, cones: Contacts) -> float:
     """The largest contact-cone violation [N or N m] of the stored forces, by the
     independent check's cone test (Coulomb cones, the feet's centre of pressure)."""
     from cwbp_gym.robot import FOOT_FRAMES
