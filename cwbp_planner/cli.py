@@ -1,4 +1,4 @@
-"""``cwbp-planner``: build, check, describe and merge reference-plan datasets; plan guides;
+"""``cwbp-planner``: build, check, describe, merge and export reference-plan datasets; plan guides;
 run the Table I benchmark.
 
 Subcommands are declared with `cwbp_gym.clikit` (a run function, and a function adding its
@@ -274,6 +274,47 @@ def _merge(a: argparse.Namespace) -> int:
         f"{r.path}: {r.n_plans} plans ({r.n_duplicates} duplicates dropped, "
         f"{r.n_failures} failed jobs recorded)"
     )
+    return 0
+
+
+def _export_arguments(p: argparse.ArgumentParser) -> None:
+    from cwbp_planner.export import FORMATS
+
+    p.add_argument("dataset", help="dataset to export: a registry name (cwbp-g1-v2) or a path")
+    p.add_argument(
+        "--format",
+        choices=tuple(FORMATS),
+        required=True,
+        help="minari: one Minari dataset, an episode per plan (needs the `minari` extra); "
+        "mjlab: one mjlab motion npz per plan, resampled at the envs' 50 Hz policy rate",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        metavar="PATH",
+        help="folder to create (must not exist); for minari named NAME-vN, the dataset id "
+        "being cwbp/NAME-vN, e.g. $MINARI_DATASETS_PATH/cwbp/g1-v2",
+    )
+    p.add_argument("--feasible-only", action="store_true", help="leave out infeasible plans")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+@CLI.command(
+    "export",
+    help="export plans to Minari or mjlab motion files",
+    description="Write the plans of a dataset in a format other tools load; the field "
+    "contract is docs/export.md. The output is complete or absent.",
+    arguments=_export_arguments,
+)
+def _export(a: argparse.Namespace) -> int:
+    from cwbp_planner.export import export_dataset
+
+    r = export_dataset(
+        a.dataset, a.format, a.out, feasible_only=a.feasible_only, progress=not a.no_progress
+    )
+    skipped = f" ({r.n_skipped} infeasible left out)" if r.n_skipped else ""
+    print(f"{r.out}: {r.n_plans} plans as {r.format}{skipped}")
     return 0
 
 
