@@ -150,6 +150,7 @@ class Testbed:
     floor_friction: float
     obstacles: tuple[Obstacle, ...]
     surfaces: dict[str, ContactSurface]
+    #: hand-written free regions (optional; a frame group with none gets computed ones)
     regions: tuple[FreeRegion, ...]
     spawn: SpawnDomain
     start: NominalStart

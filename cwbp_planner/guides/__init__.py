@@ -1,7 +1,8 @@
 """Stages 1-2 of the paper (§IV-A, §IV-B): kinematic frame guides.
 
 * Stage 1 (`stage1`): smooth, reachable, environment-collision-free Bézier paths of the
-  planning frames through padded convex free regions (`regions`, `grid`, `chains`,
+  planning frames through padded convex free regions (`regions`: the testbed file's, or
+  IRIS regions grown from the obstacles by `iris` along `roadmap` paths; `grid`, `chains`,
   `schedule`, `reachability`), solved with IPOPT behind row screening (`nlp`);
 * Stage 2 (`stage2`): the same paths refined against the robot's self-collision volumes
   (DCOL proxies, α ≥ 1) by sequential convex approximation;

@@ -1,5 +1,11 @@
-"""Free-space regions for Stages 1-2: padding by link radii (paper §IV-A), Chebyshev centres
-and projection; the region search is in `cwbp_planner.guides.grid`.
+"""Free-space regions for Stages 1-2: where they come from, padding by link radii (paper
+§IV-A), Chebyshev centres and projection; the region search is in `cwbp_planner.guides.grid`.
+
+**Source** (`GuideConfig.regions`, `guide_polytopes`): ``"registry"`` takes the testbed
+file's hand-written regions (padded below); ``"computed"`` grows IRIS regions from the
+obstacles, already padded (`cwbp_planner.guides.iris`); ``"auto"`` takes the hand-written
+regions of the frame groups the file gives any for and computes the others, so a testbed
+written with obstacles only plans as it is and hand-written regions override.
 
 **Padding.** A frame carries a ball of radius ``FRAME_PADDING[frame]``; a region face is
 moved inwards by that radius when a ball centred in the (so far padded) region could
@@ -11,12 +17,20 @@ touches them by design).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from scipy.optimize import linprog, minimize
 
-from cwbp_gym.registry import FreeRegion, Testbed
+from cwbp_gym.errors import CwbpError
+from cwbp_gym.registry import FRAME_GROUPS, FreeRegion, Testbed
+from cwbp_gym.registry import Sequence as ContactSequence
+
+#: Where a guide's free regions come from (see the module docstring).
+RegionSource = Literal["auto", "registry", "computed"]
+REGION_SOURCES: tuple[str, ...] = ("auto", "registry", "computed")
 
 #: Padding [m] of blocked region faces per planning frame (the Stage-2 proxy radii,
 #: trimmed for the feet whose sole frame sits at the bottom of the foot).
@@ -182,6 +196,46 @@ def frame_polytopes(testbed: Testbed, frame: str, contact_surfaces: list[str]) -
             _BLOCKED[key] = blocked_faces(r, radius, _blockers(testbed))
         out.append(pad_region(r, radius, planes, _BLOCKED[key]))
     return out
+
+
+def guide_polytopes(
+    testbed: Testbed,
+    sequence: ContactSequence,
+    base_xy: Sequence[float],
+    frames: Sequence[str],
+    surfaces: dict[str, list[str]],
+    source: RegionSource,
+) -> dict[str, list[Polytope]]:
+    """The padded free regions of each frame of ``frames`` for ``sequence`` on ``testbed``
+    from ``base_xy`` (2,) [m], taken from ``source``; ``surfaces[frame]``: the contact
+    surfaces the frame touches in the sequence (their faces stay unpadded)."""
+    if source not in REGION_SOURCES:
+        raise CwbpError(f"unknown region source {source!r}; valid: {list(REGION_SOURCES)}")
+    written = {g for r in testbed.regions for g in r.groups}
+    if source == "registry":
+        missing = sorted({g for g in FRAME_GROUPS if g not in written} & _groups(frames))
+        if missing:
+            raise CwbpError(
+                f"{testbed.path}: [regions] no hand-written region for frame group(s) "
+                f"{missing}; plan with regions 'auto' or 'computed' (IRIS from the obstacles)"
+            )
+        computed: list[str] = []
+    else:
+        computed = [g for g in FRAME_GROUPS if source == "computed" or g not in written]
+    out: dict[str, list[Polytope]] = {}
+    if computed:
+        from cwbp_planner.guides.iris import computed_polytopes
+
+        out = computed_polytopes(testbed, sequence, base_xy, frames, surfaces, computed)
+    for f in frames:
+        if f not in out:
+            out[f] = frame_polytopes(testbed, f, surfaces[f])
+    return out
+
+
+def _groups(frames: Sequence[str]) -> set[str]:
+    """Frame groups with a member in ``frames``."""
+    return {g for g, members in FRAME_GROUPS.items() if set(members) & set(frames)}
 
 
 def chebyshev_centre(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, float] | None:

@@ -16,7 +16,7 @@ import numpy as np
 from cwbp_gym.registry import Sequence, Testbed
 from cwbp_planner.collision import PairSet
 from cwbp_planner.guides.reachability import reachable_sets
-from cwbp_planner.guides.regions import frame_polytopes
+from cwbp_planner.guides.regions import RegionSource, guide_polytopes
 from cwbp_planner.guides.schedule import frame_schedules
 from cwbp_planner.guides.stage1 import GuideConfig, build_stage1, solve_stage1
 from cwbp_planner.guides.stage2 import proxies, solve_stage2, yaw_matrix
@@ -107,17 +107,22 @@ def check_guide(
     initial_base_xy,
     guide: KinematicGuide,
     samples_per_segment: int = 20,
+    regions: RegionSource | None = None,
 ) -> GuideReport:
     """Check ``guide`` against the constraints of its problem, recomputed independently:
-    regions (by the names the guide records), reachable sets, contact targets, proxies."""
+    regions (by the names the guide records, from ``regions``, the source it was planned
+    with; default `GuideConfig`'s), reachable sets, contact targets, proxies."""
     frames = tuple(guide.control_points)
     schedules = frame_schedules(testbed, sequence, initial_base_xy, frames)
+    source = regions if regions is not None else GuideConfig().regions
+    surfaces = {f: schedules[f].surfaces for f in frames}
+    all_polys = guide_polytopes(testbed, sequence, initial_base_xy, frames, surfaces, source)
     reach = reachable_sets(testbed.joint_limits or None)
     region = reach_v = contact = knee = 0.0
     ends = np.cumsum([p.duration for p in sequence.phases])
     for f, cp in guide.control_points.items():
         sch = schedules[f]
-        polys = {p.name: p for p in frame_polytopes(testbed, f, sch.surfaces)}
+        polys = {p.name: p for p in all_polys[f]}
         for s, name in enumerate(guide.regions[f]):
             i = int(guide.phase_of_segment[s])
             if name:

@@ -20,26 +20,46 @@ of the rigid shank; the variance as an epigraph variable).
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
-from cwbp_gym.errors import PlanInfeasible
+from cwbp_gym.errors import CwbpError, PlanInfeasible
 from cwbp_gym.registry import Sequence, Testbed
 from cwbp_gym.robot import PLANNING_FRAME_NAMES
 from cwbp_planner.guides import nlp
 from cwbp_planner.guides.chains import DEGREE, Chains, build_chains
 from cwbp_planner.guides.grid import SegmentGrid, build_grid
 from cwbp_planner.guides.reachability import reachable_sets
-from cwbp_planner.guides.regions import Polytope, frame_polytopes, project
+from cwbp_planner.guides.regions import (
+    REGION_SOURCES,
+    Polytope,
+    RegionSource,
+    guide_polytopes,
+    project,
+)
 from cwbp_planner.guides.schedule import FrameSchedule, frame_schedules
 from cwbp_planner.guides.types import KinematicGuide
 
 #: The planning frames Stages 1-2 guide, in the robot module's order.
 FRAMES: tuple[str, ...] = PLANNING_FRAME_NAMES
 RIGL_EPS = 1e-6  # [m⁴] keeps RigL's log finite for a perfectly rigid shank
+#: Environment variable giving `GuideConfig.regions` its default, so that a whole run
+#: (``cwbp-planner benchmark``, ``build-dataset``, their worker processes) plans with one
+#: region source without a flag: ``CWBP_REGIONS=computed`` or ``registry``.
+REGIONS_ENV = "CWBP_REGIONS"
+
+
+def default_region_source() -> RegionSource:
+    """``$CWBP_REGIONS`` if set, else ``"auto"`` (hand-written regions where the testbed
+    file gives them, IRIS regions for the other frame groups)."""
+    value = os.environ.get(REGIONS_ENV, "auto")
+    if value not in REGION_SOURCES:
+        raise CwbpError(f"${REGIONS_ENV}={value!r} is not a region source; valid: {REGION_SOURCES}")
+    return value  # type: ignore[return-value]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -68,9 +88,17 @@ class GuideConfig:
     alpha_min: float = 1.0  # Stage 2: the imposed α(β) ≥ alpha_min
     dcol_curvature: bool = True  # Stage 2: DCOL's curvature (finite differences) in the Hessian
     dcol_samples: int = 0  # Stage 2: interior sample times per segment with α ≥ alpha_min too
+    #: Free regions: "registry" (the testbed file's), "computed" (IRIS from the obstacles,
+    #: `cwbp_planner.guides.iris`) or "auto" (the file's where it gives any for a frame
+    #: group, else computed); default ``$CWBP_REGIONS``, else "auto".
+    regions: RegionSource = field(default_factory=default_region_source)
 
     warm_mu_init: float = 1e-4  # IPOPT barrier parameter when warm-starting
     warm_push: float = 1e-6  # IPOPT warm_start_(mult_)bound_push
+
+    def __post_init__(self) -> None:
+        if self.regions not in REGION_SOURCES:
+            raise CwbpError(f"unknown region source {self.regions!r}; valid: {REGION_SOURCES}")
 
     def ipopt_warm(self) -> dict:
         """IPOPT options added for a warm start."""
@@ -154,7 +182,7 @@ def build_stage1(
     """The Stage-1 problem of ``sequence`` on ``testbed`` from ``initial_base_xy`` [m]."""
     frames = FRAMES if cfg.use_knees else tuple(f for f in FRAMES if "knee" not in f)
     surfaces = {f: sorted({s for p in sequence.phases for s in _surfaces(p, f)}) for f in frames}
-    polys = {f: frame_polytopes(testbed, f, surfaces[f]) for f in frames}
+    polys = guide_polytopes(testbed, sequence, initial_base_xy, frames, surfaces, cfg.regions)
     schedules = frame_schedules(
         testbed, sequence, initial_base_xy, frames, project=lambda f, x: project(polys[f], x, 0.02)
     )

@@ -92,6 +92,27 @@ TESTBED_CASES = {
         None,
         "TiltedStairs",
     ),
+    "region halfspace rows that are not 3-vectors": (
+        STAIRS,
+        "A = [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0.7142857, -1]]",
+        "A = [[1, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0.7142857, -1]]",
+        r"\[regions.over_left_step.A\] must be (finite )?numbers of shape \(None, 3\)",
+        "TiltedStairs",
+    ),
+    "region offsets b not one per halfspace": (
+        STAIRS,
+        "b = [0.50, 1.6, 0.35, 0.0, 2.4, -0.25]",
+        "b = [0.50, 1.6, 0.35, 0.0, 2.4]",
+        r"\[regions.over_left_step.b\] must be finite numbers of shape \(6,\)",
+        "TiltedStairs",
+    ),
+    "flat region": (  # lo = hi in z: no volume
+        HOLE,
+        "lo = [-1.6, -0.3825, 0.40]\nhi = [1.6, 0.3825, 1.40]",
+        "lo = [-1.6, -0.3825, 0.40]\nhi = [1.6, 0.3825, 0.40]",
+        r"\[regions.door\] region is empty \(or flat\)",
+        "Hole",
+    ),
     "unknown frame group": (
         HOLE,
         'groups = ["torso", "hands", "knees", "feet"]',
