@@ -5,8 +5,8 @@ Each episode starts at step 0 of a plan (with spawn randomisation: the plan clos
 random spawn, as in training; without: the plans in turn) and runs until the plan ends or
 an episode termination. **Traversal success** of an episode: (1) it reaches the plan's
 last step, in the plan's final contact phase, without any termination (root fall,
-excessive tilt, simulation instability), and (2) at that last step the base position
-error is at most `SuccessCriterion.max_base_error` (0.15 m) and the mean error of the
+excessive tilt, torso contact, simulation instability), and (2) at that last step the base
+position error is at most `SuccessCriterion.max_base_error` (0.15 m) and the mean error of the
 hands, knees and feet (base-relative) at most `SuccessCriterion.max_frame_error`
 (0.10 m). Tracking errors come from the noise-free critic observation: base position
 [m], CoM [m], joint RMS [rad] and the mean of the six tracked frames [m], averaged over
@@ -17,8 +17,9 @@ each episode's steps, then over episodes.
 
 The report (also ``report.json`` in ``out_dir``): ``env_id``, ``policy``, ``episodes``,
 ``dr``, ``pushes``, ``dataset``, ``seed``, ``success_criterion``, ``traversal_rate``,
-``successes``, ``falls`` (root fall or excessive tilt), ``fall_rate``, ``ends`` (count per
-episode end: plan_end, root_fall, excessive_tilt, sim_unstable), ``mean_tracking_error``
+``successes``, ``falls`` (root fall, excessive tilt or torso contact), ``fall_rate``,
+``ends`` (count per episode end: plan_end, root_fall, excessive_tilt, torso_contact,
+sim_unstable), ``mean_tracking_error``
 and ``final_tracking_error`` (keys `ERRORS`, units in ``error_units``), ``mean_return``,
 ``mean_episode_time`` [s], ``per_episode`` (the same per episode, with plan, sequence,
 steps and end), ``videos`` (paths), ``wall_s`` and, with ``out_dir``, ``report_path``.
@@ -184,7 +185,8 @@ def _episode(
     ok = reached and errs_a[-1, 0] <= criterion.max_base_error
     ok = bool(ok and errs_a[-1, 3] <= criterion.max_frame_error)
     end = ("sim_unstable" if info["sim_unstable"] else "root_fall" if info["root_fall"]
-           else "excessive_tilt" if info["excessive_tilt"] else "plan_end" if reached
+           else "excessive_tilt" if info["excessive_tilt"]
+           else "torso_contact" if info["torso_contact"] else "plan_end" if reached
            else "truncated")  # fmt: skip
     row = {
         "plan": info["plan"], "plan_index": info["plan_index"], "sequence": plan.sequence,
@@ -197,7 +199,7 @@ def _episode(
 
 
 def _falls(rows: list[dict[str, Any]]) -> int:
-    return sum(r["end"] in ("root_fall", "excessive_tilt") for r in rows)
+    return sum(r["end"] in ("root_fall", "excessive_tilt", "torso_contact") for r in rows)
 
 
 def _mean(rows: list[dict[str, Any]], group: str, key: str) -> float:

@@ -84,7 +84,8 @@ def replay(
     env.close()
     video = write_video(frames, out, fps=round(1.0 / env.dt))
     plot = plot or out.with_name(out.stem + "_tracking.png")
-    end = "terminated" if info.get("root_fall") or info.get("excessive_tilt") else "end"
+    fell = info.get("root_fall") or info.get("excessive_tilt") or info.get("torso_contact")
+    end = "terminated" if fell else "end"
     _plot_tracking(np.array(rows), plot, f"{env_id} plan {info['plan']}: zero residual", end)
     return video, plot
 

@@ -1,14 +1,23 @@
 """Train the residual tracking policy with rsl-rl's PPO (paper §IV-E).
 
-An `OnPolicyRunner` on `cwbp_gym.wrappers.RslRlVecEnv` with the asymmetric actor-critic
-of the paper: the actor ([1024, 512, 256], ELU) reads the noisy ``policy`` observation
-group, the critic ([2048, 1024, 512]) the clean ``critic`` group with contact forces and
-locations (``obs_groups = {actor: [policy], critic: [critic]}``). The configuration is the
-TOML file ``examples/rsl_rl_ppo.toml``; edit it or override keys with ``--set``.
+An `OnPolicyRunner` on the batched env (`cwbp_gym.wrappers.rsl_rl.RslRlBatchedVecEnv`:
+all worlds stepped together, by MuJoCo Warp on a GPU or `mujoco.batch` on every CPU core)
+with the asymmetric actor-critic of the paper: the actor ([1024, 512, 256], ELU) reads the
+noisy ``policy`` observation group, the critic ([2048, 1024, 512]) the clean ``critic``
+group with contact forces and locations (``obs_groups = {actor: [policy], critic:
+[critic]}``). The configuration is the TOML file ``examples/rsl_rl_ppo.toml``; edit it or
+override keys with ``--set``.
 
-    python examples/train_rsl_rl.py --env G1ConfinedTrack-Hole-v0 --dataset dev.h5 \\
-        --total-steps 2e5 --seed 0 --out runs/rsl_hole [--set env.num_envs=16] \\
+    python examples/train_rsl_rl.py --env G1ConfinedTrack-Hole-v0 --num-envs 4096 \
+        --device cuda:0 --total-steps 2e8 --out runs/rsl_hole       # the paper's run
+    python examples/train_rsl_rl.py --env G1ConfinedTrack-Hole-v0 --dataset dev.h5 \
+        --num-envs 64 --device cpu --total-steps 2e5 --seed 0 --out runs/rsl_hole \
         [--eval-every 10 --eval-episodes 6]
+
+``--device`` places both the simulation and the networks: ``cuda:N`` runs MuJoCo Warp
+(the ``warp`` extra) on that GPU, ``cpu`` runs `mujoco.batch`. ``env.vectorization =
+"sync"`` or ``"async"`` in the TOML file runs single envs in a Gymnasium vector env
+instead (`cwbp_gym.wrappers.RslRlVecEnv`).
 
 Writes to ``--out``: ``model_<it>.pt`` checkpoints (every ``save_interval`` iterations and
 at the end; `cwbp-gym evaluate --policy` reads them), ``policy.pt`` (TorchScript export),
@@ -16,8 +25,8 @@ TensorBoard event files (``tensorboard --logdir OUT``), ``train_config.json`` (t
 configuration) and, with ``--eval-every``, ``curve.csv``: every N iterations the
 deterministic policy is evaluated with `cwbp_gym.evaluate.evaluate` (full-plan episodes).
 
-The paper's run is 2e8 env steps (4096 envs x 24 steps x 2000 iterations) on a GPU
-simulator; MuJoCo here steps on the CPU, see ``benchmarks/bench_training.py`` for rates.
+The paper's run is 2e8 env steps (4096 envs x 24 steps x 2000 iterations); see
+``benchmarks/bench_vec_env.py`` (CPU) and ``benchmarks/gpu_vec_train.py`` (GPU) for rates.
 """
 
 from __future__ import annotations
@@ -62,12 +71,15 @@ def _policy_fn(runner: Any) -> Any:
     import torch
     from tensordict import TensorDict
 
-    actor = runner.get_inference_policy(device="cpu")
+    # on the training device: `get_inference_policy(device)` moves the training actor itself
+    device = runner.device
+    actor = runner.get_inference_policy(device=device)
 
     def act(obs: Any) -> Any:
-        td = TensorDict({"policy": torch.as_tensor(obs)[None]}, batch_size=[1])
+        td = TensorDict({"policy": torch.as_tensor(obs, device=device)[None]}, batch_size=[1],
+                        device=device)  # fmt: skip
         with torch.inference_mode():
-            return actor(td)[0].numpy()
+            return actor(td)[0].cpu().numpy()
 
     return act
 
@@ -80,17 +92,16 @@ def train(argv: list[str] | None = None) -> Path:
     from rsl_rl.runners import OnPolicyRunner
 
     from cwbp_gym.evaluate import evaluate
-    from cwbp_gym.wrappers import RslRlVecEnv
 
     cfg = load_config(args.config, args.set)
     env_cfg = cfg.pop("env", {})
+    if args.num_envs:
+        env_cfg["num_envs"] = args.num_envs
     torch.manual_seed(args.seed)
     if args.torch_threads:
         torch.set_num_threads(args.torch_threads)
     dr = bool(env_cfg.get("dr", True))
-    env = RslRlVecEnv(args.env, int(env_cfg.get("num_envs", 32)), seed=args.seed,
-                      asynchronous=bool(env_cfg.get("asynchronous", False)),
-                      dataset=args.dataset, dr=dr)  # fmt: skip
+    env = make_env(args.env, env_cfg, args.device, args.seed, args.dataset, dr)
     per_iter = env.num_envs * int(cfg["num_steps_per_env"])
     iterations = max(1, math.ceil(args.total_steps / per_iter))
     args.out.mkdir(parents=True, exist_ok=True)
@@ -127,6 +138,22 @@ def train(argv: list[str] | None = None) -> Path:
     return last
 
 
+def make_env(env_id: str, env_cfg: dict[str, Any], device: str, seed: int,
+             dataset: str | None, dr: bool) -> Any:  # fmt: skip
+    """The rsl-rl `VecEnv` of the ``[env]`` table: the batched env on ``device``, or single
+    envs in a Gymnasium sync/async vector env (``vectorization``)."""
+    from cwbp_gym.wrappers.rsl_rl import RslRlBatchedVecEnv, RslRlVecEnv
+
+    num_envs, mode = int(env_cfg.get("num_envs", 64)), env_cfg.get("vectorization", "batched")
+    if mode == "batched":
+        return RslRlBatchedVecEnv(env_id, num_envs, device=device, seed=seed, dataset=dataset,
+                                  dr=dr)  # fmt: skip
+    if mode not in ("sync", "async"):
+        raise SystemExit(f"env.vectorization must be batched, sync or async, not {mode!r}")
+    return RslRlVecEnv(env_id, num_envs, seed=seed, asynchronous=mode == "async",
+                       dataset=dataset, dr=dr)  # fmt: skip
+
+
 def write_curve(path: Path, rows: list[dict[str, Any]]) -> None:
     with path.open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=CURVE_FIELDS)
@@ -144,7 +171,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="TOML config file")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a config key, e.g. actor.hidden_dims=[64,64]")  # fmt: skip
-    ap.add_argument("--device", default="cpu", help="torch device of the networks (cpu)")
+    ap.add_argument("--num-envs", type=int, default=0,
+                    help="parallel envs (0: env.num_envs of the config)")  # fmt: skip
+    ap.add_argument("--device", default="cpu",
+                    help="simulation and network device: cpu or cuda:N (cpu)")  # fmt: skip
     ap.add_argument("--torch-threads", type=int, default=0,
                     help="torch CPU threads (0: torch's default; 1 on busy machines)")  # fmt: skip
     ap.add_argument("--eval-every", type=int, default=0,

@@ -3,9 +3,13 @@ must fail loudly) and the joint targets it sets."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
-__all__ = ["joint_targets", "validate_action"]
+from cwbp_gym.envs.arrays import namespace
+
+__all__ = ["feedforward_torque", "joint_targets", "validate_action"]
 
 
 def validate_action(action: object, nu: int) -> np.ndarray:
@@ -29,6 +33,12 @@ def validate_action(action: object, nu: int) -> np.ndarray:
     return np.minimum(np.maximum(a, -1.0), 1.0)
 
 
-def joint_targets(q_ref: np.ndarray, scale: np.ndarray, action: np.ndarray) -> np.ndarray:
-    """``q_target = q_ref + scale * a`` [rad], (nu,)."""
+def joint_targets(q_ref: Any, scale: Any, action: Any) -> Any:
+    """``q_target = q_ref + scale * a`` [rad], (..., nu) (NumPy or torch)."""
     return q_ref + scale * action
+
+
+def feedforward_torque(tau: Any, effort: Any) -> Any:
+    """The plan's joint torques ``tau`` (..., nu) [N m] clipped to ±``effort`` (nu,)."""
+    xp = namespace(tau)
+    return xp.minimum(xp.maximum(tau, -effort), effort)

@@ -135,37 +135,36 @@ class G1TrackBase(gym.Env):
             randomize.sample_uniform(rng, dr.base_push.interval) if dr.base_push else math.inf
         )
         gap = dr.hand_push.interval if dr.hand_push else None
-        self._pulse_start = [
-            randomize.sample_uniform(rng, gap) if gap else math.inf for _ in range(2)
-        ]
-        self._pulse_end = [0.0, 0.0]
+        self._pulse_start = np.array(
+            [randomize.sample_uniform(rng, gap) if gap else math.inf for _ in range(2)]
+        )
+        self._pulse_end = np.zeros(2)
         self._pulse_force = np.zeros((2, 3))
-        self._arm = np.zeros(3)
 
     def disturb(self, rng: np.random.Generator) -> None:
         """Table I pushes due at the current time: a base (x, y) velocity change, and palm
-        force pulses applied as a wrench at the palm link's CoM (force and its moment)."""
+        force pulses (`randomize.pulse_schedule`) applied as a wrench at the palm link's
+        CoM (force and its moment)."""
         dr, d, t = self.config.randomisation, self.data, self.data.time
         if t >= self._next_push:
             d.qvel[0:2] += randomize.sample_push_velocity(rng, dr.base_push.velocity)
             self._next_push = t + randomize.sample_uniform(rng, dr.base_push.interval)
-        for h in (0, 1):
-            if t >= self._pulse_start[h]:
-                self._pulse_force[h], length = randomize.sample_hand_push(rng, dr.hand_push)
-                self._pulse_end[h] = t + length
-                self._pulse_start[h] = (
-                    t + length + randomize.sample_uniform(rng, dr.hand_push.interval)
-                )
-            if self._pulse_end[h] > 0.0:
-                body = self.index.hand_bodies[h]
-                if t < self._pulse_end[h]:
-                    f = self._pulse_force[h]
-                    mujoco.mju_sub3(self._arm, d.site_xpos[self.index.hand_sites[h]], d.xipos[body])
-                    d.xfrc_applied[body, 0:3] = f
-                    mujoco.mju_cross(d.xfrc_applied[body, 3:6], self._arm, f)
-                else:
-                    d.xfrc_applied[body] = 0.0
-                    self._pulse_end[h] = 0.0
+        if not dr.hand_push:
+            return
+        begin = t >= np.asarray(self._pulse_start)
+        if not begin.any() and not (np.asarray(self._pulse_end) > 0.0).any():
+            return  # no pulse acts, none begins, the last one's wrench was cleared
+        new = np.zeros((2, 3)), np.zeros(2), np.zeros(2)
+        for h in np.flatnonzero(begin):  # draws only for the pulses that begin
+            new[0][h], new[1][h] = randomize.sample_hand_push(rng, dr.hand_push)
+            new[2][h] = randomize.sample_uniform(rng, dr.hand_push.interval)
+        self._pulse_start, self._pulse_end, self._pulse_force, on = randomize.pulse_schedule(
+            t, self._pulse_start, self._pulse_end, self._pulse_force, begin, new
+        )
+        ix = self.index
+        d.xfrc_applied[ix.hand_bodies] = randomize.palm_wrench(
+            self._pulse_force * on[:, None], d.site_xpos[ix.hand_sites], d.xipos[ix.hand_bodies]
+        )
 
     # -- physics --------------------------------------------------------------------------
     def place(self, qpos: np.ndarray, qvel: np.ndarray, ctrl: np.ndarray) -> None:

@@ -16,6 +16,7 @@ from typing import Any
 from cwbp_gym.robot import g1
 
 __all__ = [
+    "FEEDFORWARD",
     "MASS_LINKS",
     "ActionConfig",
     "BasePushConfig",
@@ -57,12 +58,19 @@ def default_action_scale(
     return tuple(0.25 * s.effort / s.gains(gains)[0] for s in specs)
 
 
+#: ``ActionConfig.feedforward`` values: no feed-forward (the paper), or the plan's torques.
+FEEDFORWARD: tuple[str, ...] = ("none", "plan")
+
+
 @dataclass(frozen=True, kw_only=True)
 class ActionConfig:
     """``q_target = q_ref(t + dt) + scale * clip(a, -1, 1)``; a float ``scale`` applies to
-    every joint."""
+    every joint. ``feedforward="plan"`` adds the plan's joint torques at the current step
+    (held on the knot interval) to the PD torque, each clipped to the joint's effort limit;
+    the default "none" is the paper's PD-only residual."""
 
     scale: tuple[float, ...] | float = field(default_factory=default_action_scale)  # [rad]
+    feedforward: str = "none"
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -161,10 +169,15 @@ class RewardConfig:
 
 @dataclass(frozen=True, kw_only=True)
 class TerminationConfig:
-    """Root falling and excessive tilt, both relative to the reference (ours, BeyondMimic's)."""
+    """Root falling and excessive tilt, both relative to the reference (ours, BeyondMimic's),
+    and torso contact with the testbed."""
 
     max_base_drop: float = 0.25  # [m] terminate when the base is this far below its reference
     max_tilt: float = 0.8  # [rad] angle between the base's and the reference's z axes
+    # ours: a robot toppled onto the stairs leans on them with its base < 0.25 m low and
+    # < 0.8 rad tilted (measured: 0.08-0.14 m, 0.57-0.6 rad), but its torso touches the
+    # testbed, which no plan does (the planner keeps the torso clear of every obstacle)
+    torso_contact: bool = True  # terminate when the torso touches the testbed
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -215,6 +228,10 @@ def make_config(
         raise TypeError(f"config must be a TrackConfig or a mapping, not {type(config).__name__}")
     if not dr:
         cfg = dataclasses.replace(cfg, randomisation=RandomisationConfig.off())
+    if cfg.action.feedforward not in FEEDFORWARD:
+        raise ValueError(
+            f"unknown action.feedforward {cfg.action.feedforward!r}; valid: {list(FEEDFORWARD)}"
+        )
     if cfg.sim.decimation < 1 or cfg.sim.timestep <= 0:
         raise ValueError(f"sim.timestep must be > 0 and sim.decimation >= 1, got {cfg.sim}")
     return cfg

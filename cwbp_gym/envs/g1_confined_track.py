@@ -9,7 +9,7 @@ from gymnasium import spaces
 
 from cwbp_gym.envs import observations as obs_terms
 from cwbp_gym.envs import randomize, rewards, terminations
-from cwbp_gym.envs.actions import joint_targets, validate_action
+from cwbp_gym.envs.actions import feedforward_torque, joint_targets, validate_action
 from cwbp_gym.envs.base import G1TrackBase
 
 __all__ = ["G1ConfinedTrackEnv"]
@@ -33,6 +33,8 @@ class G1ConfinedTrackEnv(G1TrackBase):
     with the G1's motor-derived PD gains under the URDF torque limits. Joints are
     `cwbp_gym.robot.actuated_joints()` in order. A wrong shape or a NaN/inf entry raises
     `ValueError` naming the offending indices; finite entries outside [-1, 1] are clipped.
+    With ``config={"action": {"feedforward": "plan"}}`` the plan's joint torques (clipped
+    to the effort limits) are added to the PD torque (default "none", the paper's).
 
     ## Observation Space
     `Dict(policy=Box, critic=Box)`, float32, every entry clipped to ±1000. The slices are in
@@ -65,9 +67,11 @@ class G1ConfinedTrackEnv(G1TrackBase):
 
     ## Episode End
     Terminated: root falling (base 0.25 m below its reference), excessive tilt (base z
-    axis 0.8 rad from the reference's), or simulation instability (any MuJoCo warning
-    counter after any physics substep: ``info["sim_unstable"]``; the episode ends, nothing
-    is reset silently). Truncated: guide exhaustion, the last step of the plan
+    axis 0.8 rad from the reference's), torso contact with the testbed (a robot toppled
+    onto the stairs leans on them, its base neither low nor tilted enough;
+    ``info["torso_contact"]``), or simulation instability (any MuJoCo warning counter
+    after any physics substep: ``info["sim_unstable"]``; the episode ends, nothing is
+    reset silently). Truncated: guide exhaustion, the last step of the plan
     (``env.spec.max_episode_steps`` is the longest plan's length).
 
     ## Arguments
@@ -80,6 +84,11 @@ class G1ConfinedTrackEnv(G1TrackBase):
     (``{"reward": {"ee_weight": 3.0}}``); ``dr=False`` turns off all of Table I
     (observation noise, pseudo-inertia scaling, friction, base and hand pushes, spawn);
     ``render_mode`` "rgb_array" or "human" (tracking camera "track").
+
+    The same task for many worlds at once (`cwbp_gym.vec`: `mujoco.batch` on the CPU
+    cores, MuJoCo Warp on a GPU): ``gymnasium.make_vec(id, num_envs=N,
+    vectorization_mode="vector_entry_point", device="cpu" | "cuda:0", ...)``, or rsl-rl's
+    `VecEnv` `cwbp_gym.wrappers.rsl_rl.RslRlBatchedVecEnv`.
 
     ## Version History
     * v0: initial release (paper §IV-E, Tables I and II).
@@ -116,6 +125,7 @@ class G1ConfinedTrackEnv(G1TrackBase):
         self._noise_next = 0
         self._ema_alpha = min(1.0, self.dt / self.config.reward.contact_ema_tau)
         self._range = cfg.obstacle_range
+        self._feedforward = self.config.action.feedforward == "plan"
         self._plan, self._ref, self._k = 0, self.reference(0), 0
 
     # -- episode --------------------------------------------------------------------------
@@ -154,23 +164,30 @@ class G1ConfinedTrackEnv(G1TrackBase):
         a = validate_action(action, self.nu)
         ref, d, tc = self._ref, self.data, self.config.termination
         d.ctrl[:] = joint_targets(ref.qpos[self._k + 1, 7:], self.action_scale, a)
+        ff = 0.0
+        if self._feedforward:
+            ff = feedforward_torque(ref.tau[self._k], self.index.effort)
+            d.qfrc_applied[self.index.act_dofs] = ff
         self.disturb(self.np_random)
         unstable = self.simulate()
         self._k = k = self._k + 1
         self._torques[1:] = self._torques[:-1]
-        np.divide(d.actuator_force, self.index.effort, out=self._torques[0])
+        np.divide(d.actuator_force + ff, self.index.effort, out=self._torques[0])
         prev, self._action = self._action, a
         obs, m = self._observe()
-        fall = terminations.root_fall(float(d.qpos[2]), float(ref.qpos[k, 2]), tc.max_base_drop)
-        tilt = terminations.excessive_tilt(m["R"], ref.rot[k], tc.max_tilt)
-        terminated = bool(unstable or fall or tilt)
+        fall = bool(terminations.root_fall(d.qpos[2], ref.qpos[k, 2], tc.max_base_drop))
+        tilt = bool(terminations.excessive_tilt(m["R"], ref.rot[k], tc.max_tilt))
+        torso = bool(
+            terminations.torso_contact(d.sensordata[self.index.torso_adr], tc.torso_contact)
+        )
+        terminated = bool(unstable or fall or tilt or torso)
         truncated = bool(not terminated and terminations.guide_exhausted(k, ref.n_steps))
         hip_l, hip_r, pelvis = d.sensordata[self.index.flag_adr].tolist()
-        self._hip = rewards.contact_ema(self._hip, hip_l > 0 or hip_r > 0, self._ema_alpha)
-        self._pelvis = rewards.contact_ema(self._pelvis, pelvis > 0, self._ema_alpha)
+        self._hip = rewards.contact_ema(self._hip, float(hip_l > 0 or hip_r > 0), self._ema_alpha)
+        self._pelvis = rewards.contact_ema(self._pelvis, float(pelvis > 0), self._ema_alpha)
         terms = self._reward_terms(m, a, prev, alive=not terminated)
         info = self._info(unstable)
-        info["root_fall"], info["excessive_tilt"] = fall, tilt
+        info["root_fall"], info["excessive_tilt"], info["torso_contact"] = fall, tilt, torso
         info.update(terms)
         if self.render_mode == "human":
             self.render()
@@ -180,38 +197,28 @@ class G1ConfinedTrackEnv(G1TrackBase):
     def _observe(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """Both observation groups, and the clean quantities the reward reuses."""
         d, ix, ref, k = self.data, self.index, self._ref, self._k
-        p, R = d.qpos[0:3], d.xmat[ix.root].reshape(3, 3)
-        meas = np.concatenate([d.qvel[0:3] @ R, d.qvel[3:6], -R[2], d.qpos[7:], d.qvel[6:]])
-        block = d.sensordata[ix.contact_adr : ix.contact_adr + 28].reshape(4, 7)
-        found = block[:, 0] > 0.0
-        force = -block[:, 1:4]  # the sensor reports the robot's force on the environment
-        frames = d.site_xpos[ix.frame_sites]  # (7, 3) torso, then the tracked frames
-        # every world point the terms need, in the base frame, in one product:
-        # [ref base, ref CoM, look-ahead ee (6 L)] + [CoM, tracked ee (6), contacts (4)]
-        pts = np.concatenate([ref.points[k], d.subtree_com[ix.root : ix.root + 1],
-                              frames[1:], block[:, 4:7]])  # fmt: skip
-        base = (pts - p) @ R
-        n = ref.points.shape[1]
-        com_err = base[1] - base[n]
-        ee_err = (ref.ee_rel[k] - base[n + 1 : n + 7]).ravel()
-        joint_err = ref.joints[k] - meas[9:]
+        critic, m = obs_terms.observe(
+            p=d.qpos[0:3],
+            R=d.xmat[ix.root].reshape(3, 3),
+            qvel=d.qvel,
+            q=d.qpos[7:],
+            com=d.subtree_com[ix.root],
+            frames=d.site_xpos[ix.frame_sites],
+            contacts=d.sensordata[ix.contact_adr : ix.contact_adr + 28].reshape(4, 7),
+            ref={n: getattr(ref, n)[k] for n in obs_terms.REFERENCE_KEYS},
+            action=self._action,
+            torques=self._torques,
+            obstacle=(ix.obstacle_A, ix.obstacle_b, ix.n_faces, self._range),
+            weight=ix.weight,
+        )
         buf = self._buf
-        np.concatenate([
-            base[0], (ref.rot2[k] @ R).ravel(), ref.vel_base[k] - meas[0:6], com_err, joint_err,
-            ee_err, meas, self._action, self._torques.ravel(),
-            obs_terms.obstacle_distance(frames, ix.obstacle_A, ix.obstacle_b, ix.n_faces,
-                                        self._range),
-            ref.static[k], base[2:n].ravel(), force.ravel() / ix.weight,
-            (base[n + 7 :] * found[:, None]).ravel(), found,
-        ], out=buf[: self._n_critic])  # fmt: skip
-        buf[self._n_critic :] = buf[: self._n_policy]
+        buf[: self._n_critic] = critic
+        buf[self._n_critic :] = critic[: self._n_policy]
         if self._noise is not None:
             buf[self._noise_dst] += self._noise_row()
         np.minimum(np.maximum(buf, -self._bound, out=buf), self._bound, out=buf)
         out = buf.astype(np.float32)
-        obs = {"policy": out[self._n_critic :], "critic": out[: self._n_critic]}
-        return obs, {"R": R, "q_err": joint_err[: self.nu], "com_err": com_err,
-                     "ee_err": ee_err, "force": force}  # fmt: skip
+        return {"policy": out[self._n_critic :], "critic": out[: self._n_critic]}, m
 
     def _noise_row(self) -> np.ndarray:
         """Signed Table I noise for the policy slots of one step (drawn 64 steps at a time)."""
@@ -225,26 +232,25 @@ class G1ConfinedTrackEnv(G1TrackBase):
     def _reward_terms(
         self, m: dict[str, Any], a: np.ndarray, prev: np.ndarray, *, alive: bool
     ) -> dict[str, float]:
-        ref, k, rc = self._ref, self._k, self.config.reward
-        q_err, com_err, ee_err = m["q_err"], m["com_err"], m["ee_err"]
-        forces = self.plans[self._plan].contact_forces is not None
-        df = (m["force"] - ref.force[k]).ravel()
-        return rewards.reward_terms(
-            rc,
-            joint_sq=float(q_err @ q_err) / self.nu,
-            com_sq=float(com_err @ com_err),
-            ee_sq=float(ee_err @ ee_err) / 6.0,
-            foot_force_sq=float(df[:6] @ df[:6]) / 2.0 if forces else None,
-            hand_force_sq=float(df[6:] @ df[6:]) / 2.0 if forces else None,
-            cone=rewards.friction_cone_violation(
-                m["force"], ref.normal[k], ref.active[k], rc.friction_cone_mu, self.index.weight
-            ),
+        ref, k = self._ref, self._k
+        terms = rewards.reward_terms(
+            self.config.reward,
+            q_err=m["q_err"],
+            com_err=m["com_err"],
+            ee_err=m["ee_err"],
+            force=m["force"],
+            ref_force=ref.force[k],
+            normal=ref.normal[k],
+            active=ref.active[k],
+            has_forces=self.plans[self._plan].contact_forces is not None,
             hip_ema=self._hip,
             pelvis_ema=self._pelvis,
             action=a,
             previous_action=prev,
-            alive=alive,
+            alive=float(alive),
+            weight=self.index.weight,
         )
+        return {n: float(v) for n, v in terms.items()}
 
     def _info(self, unstable: bool) -> dict[str, Any]:
         return {

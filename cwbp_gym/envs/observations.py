@@ -9,19 +9,29 @@ forces and locations.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from cwbp_gym.envs.arrays import namespace, relu
 from cwbp_gym.envs.config import ObservationConfig
 
+Array = Any  # a NumPy array or a torch tensor (see `cwbp_gym.envs.arrays`)
+
+#: The `Reference` fields `observe` reads at the current step.
+REFERENCE_KEYS: tuple[str, ...] = ("points", "rot2", "vel_base", "joints", "ee_rel", "static")
+
 __all__ = [
+    "REFERENCE_KEYS",
     "ObsTerm",
     "base_orientation_error",
     "critic_terms",
     "in_base",
     "layout",
     "noise_slots",
+    "observe",
     "obstacle_distance",
     "policy_terms",
     "projected_gravity",
@@ -44,28 +54,107 @@ def projected_gravity(R: np.ndarray) -> np.ndarray:
     return -R[2]
 
 
-def obstacle_distance(
-    points: np.ndarray, A: np.ndarray, b: np.ndarray, n_faces: int, max_range: float
-) -> np.ndarray:
-    """(n,) signed distance [m] of each point (n, 3) to the nearest obstacle, clipped to
-    ±``max_range``. Obstacle i is ``A x <= b`` over rows ``i·F .. (i+1)·F`` (F = ``n_faces``;
-    shorter obstacles are padded with never-active faces ``0 x <= 1e9``).
+def obstacle_distance(points: Array, A: Array, b: Array, n_faces: int, max_range: float) -> Array:
+    """(..., n) signed distance [m] of each point (..., n, 3) to the nearest obstacle,
+    clipped to ±``max_range``. Obstacle i is ``A x <= b`` over rows ``i·F .. (i+1)·F``
+    (F = ``n_faces``; shorter obstacles are padded with never-active faces ``0 x <= 1e9``).
 
     Inside: the largest face value (exact). Outside: the norm of the positive face values,
     exact for boxes and in the face regions of any polytope. Both at once:
     ``|max(s, 0)| + min(max_j s_j, 0)``.
     """
+    xp = namespace(points)
     if A.shape[0] == 0:
-        return np.full(points.shape[0], max_range)
-    s = points @ A.T
-    s -= b
-    s = s.reshape(points.shape[0], -1, n_faces)  # (n, n_obstacles, F)
-    inside = np.maximum.reduce(s, axis=2)
-    np.maximum(s, 0.0, out=s)
-    d = np.sqrt(np.einsum("iof,iof->io", s, s))
-    d += np.minimum(inside, 0.0, out=inside)
-    d = np.minimum.reduce(d, axis=1)
-    return np.minimum(np.maximum(d, -max_range, out=d), max_range, out=d)
+        return points[..., 0] * 0.0 + max_range
+    s = points @ A.T - b
+    s = s.reshape((*s.shape[:-1], -1, n_faces))  # (..., n, n_obstacles, F)
+    inside = xp.amax(s, axis=-1)
+    pos = relu(s)
+    d = xp.sqrt((pos * pos).sum(-1)) + (inside - relu(inside))  # + min(inside, 0)
+    return xp.clip(xp.amin(d, axis=-1), -max_range, max_range)
+
+
+def _flat(x: Array, dims: int) -> Array:
+    """Merge the last ``dims`` axes of ``x``."""
+    return x.reshape((*x.shape[: x.ndim - dims], -1))
+
+
+def observe(
+    *,
+    p: Array,
+    R: Array,
+    qvel: Array,
+    q: Array,
+    com: Array,
+    frames: Array,
+    contacts: Array,
+    ref: Mapping[str, Array],
+    action: Array,
+    torques: Array,
+    obstacle: tuple[Array, Array, int, float],
+    weight: float,
+) -> tuple[Array, dict[str, Array]]:
+    """The clean critic vector (..., 482 by default; the policy group is its first
+    `policy_terms` entries before noise) and the quantities the rewards reuse.
+
+    State (leading shape ``...``): base position ``p`` (3) [m] and rotation ``R`` (3, 3)
+    (base -> world), ``qvel`` (nv) (base linear velocity in world), joint positions ``q``
+    (nu) [rad], robot CoM ``com`` (3) [m], the planning frames ``frames`` (7, 3) [m]
+    (torso first, then `TRACKED_FRAMES`), the end-effector contact sensors ``contacts``
+    (4, 7) (found, force on the environment [N], position [m]), the previous residual
+    ``action`` (nu) and the torque history ``torques`` (H, nu). ``ref``: the reference at
+    the current step, keys of `Reference` (``points``, ``rot2``, ``vel_base``, ``joints``,
+    ``ee_rel``, ``static``). ``obstacle``: ``(A, b, n_faces, range)`` of
+    `obstacle_distance`; ``weight`` [N] the robot's m g.
+    """
+    xp = namespace(p)
+    meas = xp.concatenate(
+        [
+            (qvel[..., None, 0:3] @ R)[..., 0, :],  # R^T v: base frame
+            qvel[..., 3:6],
+            -R[..., 2, :],  # R^T (0, 0, -1)
+            q,
+            qvel[..., 6:],
+        ],
+        axis=-1,
+    )
+    found = contacts[..., 0] > 0.0
+    found_f = found + 0.0 * contacts[..., 0]  # as a float array of the state's dtype
+    force = -contacts[..., 1:4]  # the sensor reports the robot's force on the environment
+    # every world point the terms need, in the base frame, in one product:
+    # [ref base, ref CoM, look-ahead ee (6 L)] + [CoM, tracked ee (6), contacts (4)]
+    pts = xp.concatenate(
+        [ref["points"], com[..., None, :], frames[..., 1:, :], contacts[..., 4:7]], axis=-2
+    )
+    base = (pts - p[..., None, :]) @ R
+    n = ref["points"].shape[-2]
+    com_err = base[..., 1, :] - base[..., n, :]
+    ee_err = _flat(ref["ee_rel"] - base[..., n + 1 : n + 7, :], 2)
+    joint_err = ref["joints"] - meas[..., 9:]
+    A, b, n_faces, max_range = obstacle
+    critic = xp.concatenate(
+        [
+            base[..., 0, :],
+            _flat(ref["rot2"] @ R, 2),
+            ref["vel_base"] - meas[..., 0:6],
+            com_err,
+            joint_err,
+            ee_err,
+            meas,
+            action,
+            _flat(torques, 2),
+            obstacle_distance(frames, A, b, n_faces, max_range),
+            ref["static"],
+            _flat(base[..., 2:n, :], 2),
+            _flat(force, 2) / weight,
+            _flat(base[..., n + 7 :, :] * found_f[..., None], 2),
+            found_f,
+        ],
+        axis=-1,
+    )
+    nu = q.shape[-1]
+    return critic, {"R": R, "q_err": joint_err[..., :nu], "com_err": com_err,
+                    "ee_err": ee_err, "force": force, "found": found}  # fmt: skip
 
 
 @dataclass(frozen=True)

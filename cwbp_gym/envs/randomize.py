@@ -10,16 +10,22 @@ body origin, ``h = m c``) is physically consistent iff ``J ≻ 0``; scaling ``J 
 
 from __future__ import annotations
 
+from typing import Any
+
 import mujoco
 import numpy as np
 
+from cwbp_gym.envs.arrays import namespace
 from cwbp_gym.envs.config import HandPushConfig, NoiseConfig
 from cwbp_gym.registry import SpawnDomain
 
 __all__ = [
     "closest_plan_index",
+    "hand_push_force",
     "noise_scales",
+    "palm_wrench",
     "pseudo_inertia",
+    "pulse_schedule",
     "sample_hand_push",
     "sample_push_velocity",
     "sample_spawn",
@@ -54,8 +60,44 @@ def sample_push_velocity(rng: np.random.Generator, half_range: tuple[float, floa
 def sample_hand_push(rng: np.random.Generator, cfg: HandPushConfig) -> tuple[np.ndarray, float]:
     """(force (3,) [N] of magnitude U(force) in a uniform random direction, duration [s])."""
     direction = rng.normal(size=3)
-    direction /= max(float(np.linalg.norm(direction)), 1e-12)
-    return sample_uniform(rng, cfg.force) * direction, sample_uniform(rng, cfg.duration)
+    return hand_push_force(direction, sample_uniform(rng, cfg.force)), sample_uniform(
+        rng, cfg.duration
+    )
+
+
+def hand_push_force(direction: Any, magnitude: Any) -> Any:
+    """(..., 3) [N]: ``magnitude`` (...) [N] along ``direction`` (..., 3), a standard normal
+    draw (so the direction is uniform on the sphere); NumPy or torch."""
+    norm = namespace(direction).sqrt((direction * direction).sum(-1))  # (...)
+    scale = magnitude / (norm + (norm < 1e-12) * 1e-12)
+    return direction * scale[..., None]
+
+
+def pulse_schedule(
+    t: Any, start: Any, end: Any, force: Any, begin: Any, new: tuple[Any, Any, Any]
+) -> tuple[Any, Any, Any, Any]:
+    """One step of the palms' push pulses (Table I), per hand (..., 2): a pulse ``begin``s
+    where ``t`` [s] reached its ``start``, with the drawn ``new = (force (..., 2, 3) [N],
+    duration [s], gap [s])``: it lasts the duration, the next starts the gap after it.
+    Returns the updated ``(start, end, force, on)``, ``on`` where a pulse acts now (an
+    ``end`` of 0 marks no pulse; a pulse that ran out is cleared)."""
+    xp = namespace(start)
+    new_force, length, gap = new
+    start = xp.where(begin, t + length + gap, start)
+    end = xp.where(begin, t + length, end)
+    force = xp.where(begin[..., None], new_force, force)
+    on = (t < end) & (end > 0.0)
+    return start, xp.where(on | (end <= 0.0), end, 0.0), force, on
+
+
+def palm_wrench(force: Any, point: Any, com: Any) -> Any:
+    """(..., 6) ``[f, (p - c) × f]``: a force (..., 3) [N] at ``point`` (..., 3) [m] as the
+    wrench at the body's CoM ``com`` (..., 3) (MuJoCo's ``xfrc_applied`` layout)."""
+    r = point - com
+    x, y, z = r[..., 0:1], r[..., 1:2], r[..., 2:3]
+    fx, fy, fz = force[..., 0:1], force[..., 1:2], force[..., 2:3]
+    cols = [force, y * fz - z * fy, z * fx - x * fz, x * fy - y * fx]
+    return namespace(force).concatenate(cols, axis=-1)
 
 
 def noise_scales(cfg: NoiseConfig, nu: int) -> np.ndarray:

@@ -2,7 +2,7 @@
 
 Step k is time ``t_k = k · dt`` (k = 0..N, ``N = floor(duration / dt)``). States are
 interpolated between knots (positions and velocities linearly, the base quaternion by
-normalised lerp); torques, contact forces and the contact phase are held on the knot
+normalised lerp); joint torques, contact forces and the contact phase are held on the knot
 interval ``[t_j, t_{j+1})`` that contains ``t_k``, as the dataset defines them.
 End-effector and CoM references are the forward kinematics of the plan's ``q`` on the
 nominal MuJoCo model, so the reference and the measurement come from one model.
@@ -52,6 +52,7 @@ class Reference:
     rot2: np.ndarray  # (N+1, 2, 3) first two columns of ``rot``, as rows
     joints: np.ndarray  # (N+1, 2 nu) joint positions [rad] then velocities [rad/s]
     static: np.ndarray  # (N+1, 2 + L * 28) progress then lookahead (state-independent terms)
+    tau: np.ndarray  # (N+1, nu) [N m] planned joint torques (zeros for a kinematic plan)
 
 
 def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
@@ -120,6 +121,9 @@ def build_reference(
         for e, ee in enumerate(END_EFFECTORS):
             if ee in plan.contact_forces:
                 force[:, e] = plan.contact_forces[ee][jf, 0:3]
+    tau = np.zeros((n + 1, qpos.shape[1] - 7))
+    if plan.tau is not None:
+        tau[:] = plan.tau[jf]
     phase = plan.phase_index[j].astype(np.int64)
     cols = [end_effectors.index(ee) for ee in END_EFFECTORS]  # dataset column -> env order
     active = plan.active_contacts[phase][:, cols]
@@ -165,4 +169,5 @@ def build_reference(
         rot2=np.ascontiguousarray(np.swapaxes(rot[:, :, :2], 1, 2)),
         joints=np.concatenate([qpos[:, 7:], qvel[:, 6 : 6 + nu]], axis=1),
         static=np.concatenate([progress, look.reshape(n + 1, -1)], axis=1),
+        tau=tau,
     )

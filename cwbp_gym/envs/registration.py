@@ -12,6 +12,8 @@ included), the paper's three always; ``G1ConfinedTrack-v0`` takes the testbed as
 >>> env = gymnasium.make("G1ConfinedTrack-ObstructedHole-v0")  # the shipped dataset
 >>> env = gymnasium.make("G1ConfinedTrack-Hole-v0", dataset="plans.h5", dr=False)
 >>> env = gymnasium.make("G1ConfinedTrack-v0", testbed="Narrow", dataset="narrow-v1.h5")
+>>> vec = gymnasium.make_vec("G1ConfinedTrack-Hole-v0", num_envs=4096,
+...                          vectorization_mode="vector_entry_point", device="cuda:0")
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ __all__ = [
     "ENTRY_POINT",
     "ENV_IDS",
     "TESTBED_ARG_ID",
+    "VECTOR_ENTRY_POINT",
     "env_id",
     "register_envs",
     "registry_env_ids",
@@ -37,6 +40,9 @@ __all__ = [
 #: (an id of ``registry/datasets.toml``; it holds plans of the paper's testbeds only).
 DEFAULT_DATASET = "cwbp-g1-v2"
 ENTRY_POINT = "cwbp_gym.envs.g1_confined_track:G1ConfinedTrackEnv"
+#: The batched env behind ``gymnasium.make_vec(id, num_envs=N,
+#: vectorization_mode="vector_entry_point", device=...)`` (`cwbp_gym.vec`).
+VECTOR_ENTRY_POINT = "cwbp_gym.vec.gym_vector:G1ConfinedTrackVectorEnv"
 #: The paper's suite: env id -> testbed (registered whatever the registry holds).
 ENV_IDS: dict[str, str] = {
     "G1ConfinedTrack-Hole-v0": "Hole",
@@ -75,7 +81,9 @@ def _register(i: str, kwargs: dict[str, str]) -> None:
         if gym.registry[i].entry_point != ENTRY_POINT:
             raise gym.error.Error(f"{i} is already registered by {gym.registry[i].entry_point}")
         return
-    gym.register(id=i, entry_point=ENTRY_POINT, kwargs=kwargs)
+    gym.register(
+        id=i, entry_point=ENTRY_POINT, vector_entry_point=VECTOR_ENTRY_POINT, kwargs=kwargs
+    )
 
 
 def register_envs() -> list[str]:

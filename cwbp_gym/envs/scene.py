@@ -3,7 +3,7 @@ terms read, and the ids and views those terms index with (Playground's "base" la
 
 Contact sensors (MuJoCo ``contact``, ``reduce="netforce"``, computed inside `mj_step`):
 one per contact end effector (``found``, net ``force`` [N] on the environment, force-weighted
-``pos`` [m], world frame) and one each for the hips and the pelvis (``found``).
+``pos`` [m], world frame) and one each for the hips, the pelvis and the torso (``found``).
 """
 
 from __future__ import annotations
@@ -36,6 +36,10 @@ def _add_contact_sensor(spec: mujoco.MjSpec, name: str, body: str, bits: int) ->
     )
 
 
+def _torso_link() -> str:
+    return g1.PLANNING_FRAMES[g1.TORSO_FRAME].link
+
+
 def build_scene(
     testbed: Testbed, *, timestep: float, locked: tuple[str, ...], gains: str
 ) -> mujoco.MjModel:
@@ -49,7 +53,7 @@ def build_scene(
             act.set_to_position(kp=kp, kv=kd)
     for ee in g1.END_EFFECTORS:
         _add_contact_sensor(spec, ee, g1.PLANNING_FRAMES[ee].link, _CONTACT_BITS)
-    for link in (*HIP_LINKS, g1.ROOT_BODY):
+    for link in (*HIP_LINKS, g1.ROOT_BODY, _torso_link()):
         _add_contact_sensor(spec, link, link, 1)
     return spec.compile()
 
@@ -63,7 +67,9 @@ class SceneIndex:
     frame_sites: np.ndarray  # (7,) sites of every planning frame (obstacle distances)
     contact_adr: int  # sensordata start of the 4 x 7 end-effector block
     flag_adr: np.ndarray  # (3,) sensordata of the hip left/right and pelvis "found"
+    torso_adr: int  # sensordata of the torso's "found" (the topple termination)
     effort: np.ndarray  # (nu,) [N m] actuator force limits
+    act_dofs: np.ndarray  # (nu,) dof address of each actuator's joint (feed-forward torques)
     env_geoms: np.ndarray  # geoms of the environment (their friction decides contacts)
     mass_bodies: np.ndarray  # bodies scaled by the mass randomisation
     hand_bodies: np.ndarray  # (2,) bodies of the palms (hand pushes)
@@ -87,7 +93,7 @@ def index_scene(model: mujoco.MjModel, testbed: Testbed, mass_links: tuple[str, 
     sens = _ids(
         model,
         mujoco.mjtObj.mjOBJ_SENSOR,
-        tuple(_PREFIX + n for n in (*g1.END_EFFECTORS, *HIP_LINKS, g1.ROOT_BODY)),
+        tuple(_PREFIX + n for n in (*g1.END_EFFECTORS, *HIP_LINKS, g1.ROOT_BODY, _torso_link())),
     )
     adr = model.sensor_adr[sens]
     if np.any(np.diff(adr[:4]) != 7):
@@ -105,8 +111,10 @@ def index_scene(model: mujoco.MjModel, testbed: Testbed, mass_links: tuple[str, 
         ee_sites=_ids(model, mujoco.mjtObj.mjOBJ_SITE, TRACKED_FRAMES),
         frame_sites=_ids(model, mujoco.mjtObj.mjOBJ_SITE, tuple(g1.PLANNING_FRAMES)),
         contact_adr=int(adr[0]),
-        flag_adr=adr[4:].astype(np.int64),
+        flag_adr=adr[4:7].astype(np.int64),
+        torso_adr=int(adr[7]),
         effort=model.actuator_forcerange[:, 1].copy(),
+        act_dofs=model.jnt_dofadr[model.actuator_trnid[:, 0]].astype(np.int64),
         env_geoms=np.flatnonzero(colliding & ~robot),
         mass_bodies=_ids(model, mujoco.mjtObj.mjOBJ_BODY, mass_links),
         hand_bodies=_ids(model, mujoco.mjtObj.mjOBJ_BODY, palms),

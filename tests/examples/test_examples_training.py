@@ -62,6 +62,18 @@ def test_rsl_rl_two_iterations(env_id: str, train_dataset, tmp_path) -> None:
     cfg = json.loads((tmp_path / "train_config.json").read_text())
     assert cfg["obs_groups"] == {"actor": ["policy"], "critic": ["critic"]}
     assert cfg["cwbp"]["iterations"] == 2 and cfg["cwbp"]["env_id"] == env_id
+    assert cfg["cwbp"]["env"]["vectorization"] == "batched"  # the batched env by default
+
+
+def test_rsl_rl_num_envs_and_device(train_dataset, tmp_path) -> None:
+    """``--num-envs``/``--device`` size and place the batched env; "sync" runs single envs."""
+    last = rsl_run(HOLE, train_dataset, tmp_path / "b", "--num-envs", "4", "--device", "cpu")
+    cfg = json.loads((tmp_path / "b" / "train_config.json").read_text())
+    assert cfg["cwbp"]["steps_per_iteration"] == 4 * 8 and last.name == "model_0.pt"
+    last = rsl_run(HOLE, train_dataset, tmp_path / "s", "--set", 'env.vectorization="sync"')
+    assert last == tmp_path / "s" / "model_1.pt"
+    with pytest.raises(SystemExit, match="vectorization"):
+        rsl_run(HOLE, train_dataset, tmp_path / "x", "--set", 'env.vectorization="ray"')
 
 
 def test_default_sizes_are_the_papers() -> None:

@@ -86,3 +86,35 @@ def test_instability_is_reported_not_hidden(make_env, env_id: str, monkeypatch, 
     assert np.isfinite(obs["policy"]).all() and np.isfinite(reward)
     env.reset(seed=0)
     assert not env.warnings()  # a reset clears the counters
+
+
+@pytest.mark.parametrize("env_id", IDS)
+@pytest.mark.parametrize("push", [(0.0, 2.5), (0.0, -2.5), (2.5, 0.0)])
+def test_a_toppled_robot_terminates(make_env, env_id: str, push) -> None:
+    """Pushed over (2.5 m/s at the base): on the stairs the robot leans on the steps with
+    its base < 0.25 m low and < 0.8 rad tilted, which only the torso-contact term sees."""
+    import mujoco
+
+    env = make_env(env_id, dr=False).unwrapped
+    env.reset(seed=0, options={"step": 0})
+    env.data.qvel[0:2] = push
+    mujoco.mj_forward(env.model, env.data)
+    for _ in range(95):
+        _, _, term, trunc, info = env.step(np.zeros(27))
+        if term or trunc:
+            break
+    assert term and not trunc and not info["sim_unstable"]
+    assert info["root_fall"] or info["excessive_tilt"] or info["torso_contact"]
+
+
+def test_torso_contact_can_be_switched_off(make_env) -> None:
+    env = make_env("G1ConfinedTrack-TiltedStairs-v0", dr=False,
+                   config={"termination": {"torso_contact": False}}).unwrapped  # fmt: skip
+    env.reset(seed=0, options={"step": 0})
+    env.data.qvel[0:2] = (0.0, 2.5)
+    touched = False
+    for _ in range(95):
+        _, _, term, _, info = env.step(np.zeros(27))
+        assert not info["torso_contact"] and not term  # leaning on the steps, not ended
+        touched |= env.data.sensordata[env.index.torso_adr] > 0
+    assert touched

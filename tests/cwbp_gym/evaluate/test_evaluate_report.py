@@ -18,7 +18,7 @@ FIELDS = {"env_id", "policy", "episodes", "dr", "pushes", "dataset", "seed", "su
           "final_tracking_error", "error_units", "mean_return", "mean_episode_time",
           "per_episode", "videos", "wall_s"}  # fmt: skip
 #: Terminations that never fire: every episode runs to the plan's end.
-NO_TERMINATION = {"termination": {"max_base_drop": 10.0, "max_tilt": 3.2}}
+NO_TERMINATION = {"termination": {"max_base_drop": 10.0, "max_tilt": 3.2, "torso_contact": False}}
 
 
 @pytest.mark.parametrize("env_id", list(ENV_IDS))
@@ -33,7 +33,8 @@ def test_zero_policy_report(env_id: str, dr: bool, eval_dataset, tmp_path) -> No
     assert set(rep["mean_tracking_error"]) == set(ERRORS)
     assert all(np.isfinite(v) and v >= 0 for v in rep["mean_tracking_error"].values())
     ep = rep["per_episode"][0]
-    assert ep["end"] in ("plan_end", "root_fall", "excessive_tilt", "sim_unstable")
+    assert ep["end"] in ("plan_end", "root_fall", "excessive_tilt", "torso_contact",
+                         "sim_unstable")  # fmt: skip
     assert 0 < ep["steps"] <= round(ep["plan_duration"] / 0.02) and ep["sequence"]
     on_disk = json.loads((tmp_path / "report.json").read_text())
     assert on_disk["traversal_rate"] == rep["traversal_rate"]
