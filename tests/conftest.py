@@ -14,4 +14,4 @@ import os
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import cwbp_gym  # noqa: E402, F401
+import cwbp_gym  # noqa: F401
