@@ -123,16 +123,29 @@ class Stage3Config:
     #: Pass 1 (dynamics, guides, limits; no collisions). False = the "w/o dyn pass"
     #: ablation: the collision pass starts from the seed.
     dynamic_pass: bool = True
+    #: Pass 1 also constrains, hard, the collision pairs within ``collision_activation``
+    #: of the IK reference (which is collision-free, `ik_collisions`), and stops at the
+    #: first plan the independent check accepts (pass 2 then does not run). Off: on
+    #: hole_step_on from (0, 0), with the palm-contact model of branch
+    #: issue-29-palm-contacts, pass 1 without it ends 14.6 cm deep (thigh through shin)
+    #: but consistent (gaps 5e-3 after 60 iterations); with it, 1.7 cm deep after pass 2
+    #: but with gaps 0.3-0.5 after 60 iterations, and neither plan was feasible.
+    pass1_collisions: bool = False
     #: Pass 1's solver: "csqp" — CSQP with the limits as hard constraints; "fddp" —
     #: crocoddyl's SolverFDDP (no QP) on the pass-1 costs plus a quadratic barrier of
-    #: weight ``w_limit_barrier`` [1/rad², 1/(rad/s)²] on the joint position and velocity
-    #: limits (FDDP takes no constraints; torques are left to pass 2). FDDP's iteration
+    #: weight ``w_limit_barrier`` on every pass-1 constraint (FDDP takes none). FDDP's iteration
     #: costs 0.21 s against CSQP's ~0.9 s and it closes the gaps (hole_step_over from
     #: (0, 0): 1e-13 in 60 iterations, 12.6 s), but it leaves the limits 0.28 rad and the
     #: torques 15 N m off, and pass 2 then ended infeasible after 96 iterations (150 s);
     #: with the barrier at 1e4 and 100 iterations, pass 2's gaps ended at 6. CSQP ships.
-    pass1_solver: Literal["csqp", "fddp"] = "csqp"
+    #: "fddp-csqp": ``fddp_iters`` FDDP iterations on that barrier problem (0.2 s each,
+    #: no QP), then CSQP with the constraints hard from there (hole_step_on, the same
+    #: palm-contact model: FDDP 30
+    #: iterations in 12 s, gaps 5.0; CSQP's 60 after it ended at gaps 6.7e-3, CSQP's 60
+    #: from the reference at 5.4e-3).
+    pass1_solver: Literal["csqp", "fddp", "fddp-csqp"] = "csqp"
     w_limit_barrier: float = 1e3
+    fddp_iters: int = 30
     #: SQP iterations. Pass 1 closes its gaps to ~1e-6 in 40-60 iterations on the
     #: registry sequences (25 left gaps of 1-40); pass 2 needs ~40 from 8-11 cm deep.
     max_iter_pass1: int = 60
@@ -208,5 +221,15 @@ class Stage3Config:
     #: ADMM iterations per QP: the QP dominates an SQP iteration (~10 ms per 100 QP
     #: iterations per 100 knots); 50 with eps_abs 1e-3 keeps the SQP steps useful.
     max_qp_iters: int = 50
+    #: ADMM iterations between updates of the QP's penalty rho; each update refactorises
+    #: the Riccati recursion (a full backward pass, 19 % of an iteration's time).
+    rho_update_interval: int = 25
+    #: Start each QP's ADMM from the equality-constrained QP's solution (one more
+    #: unconstrained backward pass per SQP iteration, 6.5 %), else from the last QP's
+    #: duals. With ``limit_rows="joints"``, interval 50 and no such guess an iteration
+    #: costs 0.70x the shipped one (`benchmarks/bench_csqp_iteration.py`); the shipped
+    #: values stay until a Table I run judges the plans they give (each change of the
+    #: QP changes the iterates, and so the plan).
+    equality_qp_initial_guess: bool = True
     eps_abs: float = 1e-3
     eps_rel: float = 0.0

@@ -53,6 +53,8 @@ def make_solver(problem: crocoddyl.ShootingProblem, cfg: Stage3Config) -> mim_so
     solver = mim_solvers.SolverCSQP(problem)
     solver.termination_tolerance = cfg.termination_tolerance
     solver.max_qp_iters = cfg.max_qp_iters
+    solver.rho_update_interval = cfg.rho_update_interval
+    solver.equality_qp_initial_guess = cfg.equality_qp_initial_guess
     solver.eps_abs, solver.eps_rel = cfg.eps_abs, cfg.eps_rel
     solver.use_filter_line_search = cfg.line_search == "filter"
     solver.with_callbacks = False
@@ -158,15 +160,17 @@ def _stalled(cfg: Stage3Config, previous: float | None, cost: float, gaps, viola
     return abs(previous - cost) <= cfg.early_stop_cost_rtol * max(abs(cost), 1e-12)
 
 
-def run_fddp(problem: crocoddyl.ShootingProblem, xs, us, stats: PassStats, cfg: Stage3Config):
-    """Pass 1 with crocoddyl's FDDP: up to ``cfg.max_iter_pass1`` iterations in one call
+def run_fddp(
+    problem: crocoddyl.ShootingProblem, xs, us, stats: PassStats, cfg: Stage3Config, iters: int
+):
+    """Pass 1 with crocoddyl's FDDP: up to ``iters`` iterations in one call
     (FDDP takes no constraints; the problem carries the limit barriers). One call, not
     chunks: each new call restarts FDDP's step-length and regularisation schedule, and on
     hole_step_over ten 10-iteration calls left gaps 0.19 where one 80-iteration call
     closed them to 1e-13. Returns the solver; fills ``stats``."""
     solver = crocoddyl.SolverFDDP(problem)
     t0 = time.perf_counter()
-    stats.converged = bool(solver.solve(list(xs), list(us), cfg.max_iter_pass1, False))
+    stats.converged = bool(solver.solve(list(xs), list(us), iters, False))
     stats.iterations = int(solver.iter)
     stats.solve_time = time.perf_counter() - t0
     stats.gap_norm, stats.constraint_norm = float(solver.ffeas), float("nan")

@@ -210,7 +210,7 @@ def knot_model(
     """The action model of the knot at time ``t`` [s] (``collision_pairs``: geometry pair
     ids constrained at this knot, hard: signed distance ≥ lower bound; ``collision_lower``
     overrides a pair's lower bound [m], the margin less its contact allowance;
-    ``limit_barrier``: the joint limits also as a quadratic-barrier cost of weight
+    ``limit_barrier``: every constraint also as a quadratic-barrier cost of weight
     ``w_limit_barrier``, for solvers that ignore constraints)."""
     state, nu, m = ctx.state, ctx.actuation.nu, ctx.model
     k_phase = problem.phase_at(t)
@@ -238,17 +238,7 @@ def knot_model(
         crocoddyl.CostModelResidual(state, crocoddyl.ActivationModelWeightedQuad(wx**2), xreg),
         cfg.w_xreg_terminal if terminal else cfg.w_xreg,
     )
-    limits = _limits_constraint(ctx, cfg.limit_rows)
-    constraints.addConstraint("joint_limits", limits)
-    if limit_barrier:
-        barrier = crocoddyl.ActivationModelQuadraticBarrier(
-            crocoddyl.ActivationBounds(limits.lb, limits.ub)
-        )
-        costs.addCost(
-            "joint_limits_barrier",
-            crocoddyl.CostModelResidual(state, barrier, limits.residual),
-            cfg.w_limit_barrier,
-        )
+    constraints.addConstraint("joint_limits", _limits_constraint(ctx, cfg.limit_rows))
     if not terminal:
         u = crocoddyl.ResidualModelControl(state, nu)
         costs.addCost("u_reg", crocoddyl.CostModelResidual(state, u), cfg.w_ureg)
@@ -260,6 +250,18 @@ def knot_model(
             "collisions",
             _collision_constraint(ctx, cfg, problem, t, collision_pairs, collision_lower),
         )
+    if limit_barrier:
+        # Every hard constraint of the knot also as a quadratic barrier, for FDDP.
+        for name, item in constraints.constraints.todict().items():
+            c = item.constraint
+            barrier = crocoddyl.ActivationModelQuadraticBarrier(
+                crocoddyl.ActivationBounds(np.asarray(c.lb), np.asarray(c.ub))
+            )
+            costs.addCost(
+                f"{name}_barrier",
+                crocoddyl.CostModelResidual(state, barrier, c.residual),
+                cfg.w_limit_barrier,
+            )
     dam = crocoddyl.DifferentialActionModelContactFwdDynamics(
         state, ctx.actuation, contacts, costs, constraints, 0.0, True
     )

@@ -1,17 +1,21 @@
 """Stage 3 solve: two passes (paper §IV-D).
 
-Pass 1 tracks the guides under dynamics, limits and (barrier or hard) friction, without
-collision constraints: crocoddyl's FDDP with the limits as barriers, or CSQP with them
-hard. Pass 2 (`collision_pass`, CSQP) rebuilds the problem with the signed-distance
-constraints of every pair that comes within ``collision_activation`` of contact at a knot
-of the pass-1 solution, and warm-starts a new solver from pass 1.
+Pass 1 tracks the guides under dynamics, limits and (barrier or hard) friction: CSQP with
+the constraints hard, crocoddyl's FDDP with them as barriers, or FDDP then CSQP; with
+``pass1_collisions`` it also constrains the collision pairs near the IK reference, and a
+pass 1 the independent check accepts is the plan. Pass 2 (`collision_pass`, CSQP)
+rebuilds the problem with the signed-distance constraints of every pair that comes within
+``collision_activation`` of contact at a knot of the pass-1 solution, and warm-starts a
+new solver from pass 1.
 """
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
-from cwbp_planner.stage3.collision_pass import solve_pass2
+from cwbp_planner.stage3.collision_pass import active_collision_pairs, feasible_test, solve_pass2
 from cwbp_planner.stage3.config import Stage3Config
 from cwbp_planner.stage3.csqp import (
     PassStats,
@@ -55,15 +59,31 @@ def solve_stage3(
         xs, us = [np.array(x) for x in pass1[0]], [np.array(u) for u in pass1[1]]
     elif cfg.dynamic_pass:
         stats = passes.setdefault("pass1", PassStats())
-        if cfg.pass1_solver == "fddp":
+        if cfg.pass1_solver in ("fddp", "fddp-csqp"):
             barriers = build_shooting_problem(ctx, cfg, problem, ts, limit_barrier=True)
-            xs, us = solution(run_fddp(barriers, xs, us, stats, cfg))
-        else:
-            solver = make_solver(shooting, cfg)
-            xs, us = run_csqp(solver, xs, us, cfg.max_iter_pass1, stats, cfg)
-            solver = None  # its data (~0.5 GB on a 15 s plan) is not needed again
+            iters = cfg.max_iter_pass1 if cfg.pass1_solver == "fddp" else cfg.fddp_iters
+            xs, us = solution(run_fddp(barriers, xs, us, stats, cfg, iters))
+            barriers = None
+        if cfg.pass1_solver in ("csqp", "fddp-csqp"):
+            fddp = dataclasses.replace(stats)
+            constrained, stop = shooting, None
+            if cfg.pass1_collisions and (cfg.self_collision or cfg.environment_collision):
+                # The pairs near the (collision-free) IK reference, hard from the start:
+                # without them pass 1 follows the guides 5-10 cm into the sill and the
+                # other leg, and pass 2 has to pull it out. A pass 1 the independent
+                # check accepts is the plan (pass 2 is skipped).
+                near = active_collision_pairs(ctx, cfg, problem, ts, np.asarray(xs0))
+                stats.collision_constraints = sum(len(a) for a in near)
+                constrained = build_shooting_problem(ctx, cfg, problem, ts, near)
+                stop = feasible_test(ctx, cfg, problem, ts)
+            solver = make_solver(constrained, cfg)
+            xs, us = run_csqp(solver, xs, us, cfg.max_iter_pass1, stats, cfg, stop=stop)
+            solver = constrained = None  # its data (~0.5 GB on a 15 s plan) is not needed again
+            stats.iterations += fddp.iterations
+            stats.solve_time += fddp.solve_time
 
-    if cfg.self_collision or cfg.environment_collision:
+    done = "pass1" in passes and passes["pass1"].stopped_feasible
+    if (cfg.self_collision or cfg.environment_collision) and not done:
         pass2 = solve_pass2(ctx, cfg, problem, ts, xs, us, passes)
         if pass2 is not None:
             xs, us = pass2

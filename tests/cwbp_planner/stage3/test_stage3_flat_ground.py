@@ -17,7 +17,7 @@ from cwbp_planner.stage3 import (  # noqa: E402
     solve_stage3,
 )
 from cwbp_planner.stage3.collision_residual import ResidualModelCollisionDistances  # noqa: E402
-from cwbp_planner.stage3.feasibility import CONE_TOL, check_plan  # noqa: E402
+from cwbp_planner.stage3.feasibility import CONE_TOL, PENETRATION_TOL, check_plan  # noqa: E402
 
 
 @pytest.mark.parametrize("friction", ["hard", "barrier"])
@@ -190,11 +190,11 @@ def test_pass_one_replaces_a_gappy_pass_two_only_when_it_collides(ctx, flat):
         assert not falls_back_to_pass1(*args, gappy, 1.0, plan.xs, none)  # gaps within 100x
 
 
-@pytest.mark.parametrize("solver", ["fddp", "csqp"])
-def test_pass_one_solver_is_a_choice_and_both_give_a_feasible_plan(ctx, flat, solver):
-    """Pass 1 with FDDP (limits as barriers) or CSQP (limits hard), then the collision
-    pass with the feasibility stop: both plans pass the independent check, and the FDDP
-    pass 1 reports FDDP's gaps."""
+@pytest.mark.parametrize("solver", ["fddp", "csqp", "fddp-csqp"])
+def test_pass_one_solver_is_a_choice_and_each_gives_a_feasible_plan(ctx, flat, solver):
+    """Pass 1 with FDDP (constraints as barriers), CSQP (hard) or FDDP then CSQP, then
+    the collision pass with the feasibility stop: every plan passes the independent
+    check."""
     problem = flat.problem(ctx, palm_shift=0.11)
     cfg = dataclasses.replace(
         flat.CFG, pass1_solver=solver, self_collision=True, feasibility_check_every=5
@@ -208,3 +208,22 @@ def test_pass_one_solver_is_a_choice_and_both_give_a_feasible_plan(ctx, flat, so
     )
     assert report.feasible, report.reason
     assert kept and kept[-1].stopped_feasible
+
+
+def test_pass_one_with_collisions_keeps_the_reference_pairs_and_may_end_the_plan(ctx, flat):
+    """With ``pass1_collisions`` pass 1 constrains the pairs near the (collision-free) IK
+    reference: the palm dragged into the torso stays out of it, and a pass 1 the
+    independent check accepts is the plan (no pass 2)."""
+    problem = flat.problem(ctx, palm_shift=0.11)
+    cfg = dataclasses.replace(
+        flat.CFG, self_collision=True, pass1_collisions=True, feasibility_check_every=5
+    )
+    result = solve_stage3(problem, cfg, ctx)
+    pass1 = result.passes["pass1"]
+    assert pass1.collision_constraints > 0
+    report = check_plan(
+        ctx, problem, result.t, result.xs, result.us, kd=cfg.contact_gains[1], dt=cfg.dt
+    )
+    assert report.feasible, report.reason
+    assert report.max_penetration <= PENETRATION_TOL
+    assert pass1.stopped_feasible and set(result.passes) == {"pass1"}
