@@ -227,7 +227,7 @@ class Stage3Config:
     #: Start each QP's ADMM from the equality-constrained QP's solution (one more
     #: unconstrained backward pass per SQP iteration, 6.5 %), else from the last QP's
     #: duals. With ``limit_rows="joints"``, interval 50 and no such guess an iteration
-    #: costs 0.70x the shipped one (`benchmarks/bench_csqp_iteration.py`); the shipped
+    #: costs 0.70-0.72x the shipped one (`benchmarks/bench_csqp_iteration.py`); the shipped
     #: values stay until a Table I run judges the plans they give (each change of the
     #: QP changes the iterates, and so the plan).
     equality_qp_initial_guess: bool = True
