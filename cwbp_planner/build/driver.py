@@ -255,12 +255,14 @@ def _record(o: Outcome, parts: Path, meta: DatasetMeta, counts: dict[str, int], 
             f"job {o.spec.job_id} ({o.spec.testbed}/{o.spec.sequence}) failed "
             f"[{o.kind}] after {o.attempts} attempt(s): {o.message}"
         )
-    if o.final:
-        bar.update(1)
+    # The counts first, so that the update's refresh shows them with this job in them:
+    # plans stored feasible, stored flagged infeasible, jobs that gave no plan.
     bar.set_postfix(
-        ok=counts["ok"],
+        feasible=counts["ok"] - counts["infeasible"],
         infeasible=counts["infeasible"],
         failed=counts["failed"],
         retries=counts["retries"],
         refresh=False,
     )
+    if o.final:
+        bar.update(1)
