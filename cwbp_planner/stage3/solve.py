@@ -11,8 +11,6 @@ new solver from pass 1.
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 
 from cwbp_planner.stage3.collision_pass import active_collision_pairs, feasible_test, solve_pass2
@@ -65,7 +63,7 @@ def solve_stage3(
             xs, us = solution(run_fddp(barriers, xs, us, stats, cfg, iters))
             barriers = None
         if cfg.pass1_solver in ("csqp", "fddp-csqp"):
-            fddp = dataclasses.replace(stats)
+            before = stats.iterations, stats.solve_time  # FDDP's, if it ran
             constrained, stop = shooting, None
             if cfg.pass1_collisions and (cfg.self_collision or cfg.environment_collision):
                 # The pairs near the (collision-free) IK reference, hard from the start:
@@ -79,8 +77,8 @@ def solve_stage3(
             solver = make_solver(constrained, cfg)
             xs, us = run_csqp(solver, xs, us, cfg.max_iter_pass1, stats, cfg, stop=stop)
             solver = constrained = None  # its data (~0.5 GB on a 15 s plan) is not needed again
-            stats.iterations += fddp.iterations
-            stats.solve_time += fddp.solve_time
+            stats.iterations += before[0]
+            stats.solve_time += before[1]
 
     done = "pass1" in passes and passes["pass1"].stopped_feasible
     if (cfg.self_collision or cfg.environment_collision) and not done:
