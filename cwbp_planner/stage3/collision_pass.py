@@ -18,14 +18,17 @@ from cwbp_planner.stage3.collision_residual import pair_distances
 from cwbp_planner.stage3.config import Stage3Config
 from cwbp_planner.stage3.csqp import (
     PassStats,
+    StopPlan,
     StopTest,
     build_shooting_problem,
     make_solver,
     pass2_config,
     run_csqp,
+    solution,
 )
 from cwbp_planner.stage3.feasibility import check_plan
 from cwbp_planner.stage3.problem import RobotContext, Stage3Problem, pair_allowances
+from cwbp_planner.stage3.rollout import closed_loop_rollout
 from cwbp_planner.stage3.tolerances import DEFECT_TOL, PENETRATION_TOL
 
 #: Per knot, {pair id: (signed distance, bound)} [m].
@@ -102,19 +105,37 @@ def pairs_near(ctx, cfg, problem, ts, xs, active) -> tuple[list[list[int]], Dist
 
 
 def feasible_test(ctx: RobotContext, cfg: Stage3Config, problem, ts) -> StopTest | None:
-    """The independent feasibility check of a solution as a CSQP stop test (None when
-    ``feasibility_check_every`` is 0)."""
+    """The independent feasibility check as a CSQP stop test (None when
+    ``feasibility_check_every`` is 0): it returns the solver's iterate when the check
+    accepts it, else its closed-loop rollout (`rollout`, no gaps) when ``rollout_gap``
+    allows one and the check accepts that, else None."""
     if cfg.feasibility_check_every <= 0:
         return None
     kd, gate = cfg.contact_gains[1], cfg.feasibility_gap_gate * DEFECT_TOL
 
-    def feasible(solver) -> bool:
+    def accepted(xs, us) -> bool:
+        return check_plan(
+            ctx, problem, ts, np.asarray(xs), np.asarray(us), kd=kd, dt=cfg.dt
+        ).feasible
+
+    def feasible(solver):
         # The check recomputes the solver's own gaps: skip it while they are far above
-        # the accepted defect (it costs ~1 s on a 15 s plan).
-        if max(float(np.abs(f).max()) for f in solver.fs) > gate:
-            return False
-        xs, us = np.asarray(solver.xs), np.asarray(solver.us)
-        return check_plan(ctx, problem, ts, xs, us, kd=kd, dt=cfg.dt).feasible
+        # the accepted defect (it costs ~1 s on a 15 s plan), and past ``rollout_gap`` a
+        # rollout is too far from the iterate to keep its constraints.
+        gap = max(float(np.abs(f).max()) for f in solver.fs)
+        if gap <= (DEFECT_TOL if cfg.rollout_gap > 0 else gate) and accepted(solver.xs, solver.us):
+            return StopPlan(*solution(solver))
+        if gap <= cfg.rollout_gap:
+            shooting = solver.problem
+            try:
+                xs, us = closed_loop_rollout(
+                    ctx, shooting.runningModels, shooting.x0, solver.xs, solver.us, solver.K
+                )
+            except FloatingPointError:
+                return None
+            if accepted(xs, us):
+                return StopPlan(list(xs), list(us), rollout=True)
+        return None
 
     return feasible
 

@@ -179,6 +179,13 @@ class Stage3Config:
     #: dynamics defect (the check recomputes those gaps, so it would fail otherwise): on
     #: hole_step_over unguarded checks cost 14 s of 180 (~1 s each).
     feasibility_gap_gate: float = 10.0
+    #: The stop test also rolls the iterate out in closed loop (`rollout`: its own
+    #: dynamics from x0, CSQP's feedback gains, no gaps) once CSQP's largest gap is below
+    #: this (the check's defect measure, ‖·‖∞ of the state difference) and checks that
+    #: rollout; with a rollout only the iterate's gaps within ``DEFECT_TOL`` are checked
+    #: as they are. 0 = never roll out (the iterate is checked within
+    #: ``feasibility_gap_gate``).
+    rollout_gap: float = 5e-2
     #: Wall-clock cap [s] of one CSQP solve call (a pass, or one pass-2 round): a safety
     #: net for runaway passes (a pass 2 of hole_step_on took 10 min with the merit line
     #: search); normal passes take 20-130 s here. It makes a capped plan depend on the

@@ -9,6 +9,7 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import crocoddyl
 import mim_solvers
@@ -34,6 +35,7 @@ class PassStats:
     rejected: bool = False  # its plan was not kept (pass 1, or another pass, was)
     collision_constraints: int = 0
     stopped_feasible: bool = False  # ended by the independent feasibility check
+    rolled_out: bool = False  # its plan is the closed-loop rollout of an iterate (no gaps)
 
 
 @dataclass
@@ -61,15 +63,25 @@ def make_solver(problem: crocoddyl.ShootingProblem, cfg: Stage3Config) -> mim_so
     return solver
 
 
-#: A stop test on the solver's current iterate: True ends the run (the plan is feasible).
-StopTest = Callable[[object], bool]
+class StopPlan(NamedTuple):
+    """The feasible plan a stop test found: the solver's iterate, or (``rollout``) its
+    closed-loop rollout."""
+
+    xs: list[np.ndarray]
+    us: list[np.ndarray]
+    rollout: bool = False
+
+
+#: A stop test on the solver's current iterate: a `StopPlan` ends the run; None goes on.
+StopTest = Callable[[object], "StopPlan | None"]
 
 
 class _StopCallback(mim_solvers.CallbackAbstract):
-    """Runs ``stop`` on the solver's iterate every ``every`` iterations; when it returns
-    True, ends the solve after this iteration (by exhausting its time budget: CSQP checks
-    it each iteration), so the iterates are those of an uninterrupted run. Chunked
-    ``solve`` calls are not: each call starts its QP from a fresh equality-QP guess."""
+    """Runs ``stop`` on the solver's iterate every ``every`` iterations; when it returns a
+    plan, keeps it and ends the solve after this iteration (by exhausting its time
+    budget: CSQP checks it each iteration), so the iterates are those of an uninterrupted
+    run. Chunked ``solve`` calls are not: each call starts its QP from a fresh
+    equality-QP guess."""
 
     def __init__(self, stop: StopTest, every: int):
         mim_solvers.CallbackAbstract.__init__(self)
@@ -77,10 +89,12 @@ class _StopCallback(mim_solvers.CallbackAbstract):
 
     def __call__(self, solver, *args) -> None:
         self.done += 1
-        if self.done % self.every == 0 and self.stop(solver):
-            # The iterate that passed; the solver may take one more step before it stops.
-            self.fired, self.solution = True, solution(solver)
-            solver.max_solve_time = 1e-12
+        if self.done % self.every == 0:
+            found = self.stop(solver)
+            if found is not None:
+                # The plan that passed; the solver may take one more step before it stops.
+                self.fired, self.solution = True, found
+                solver.max_solve_time = 1e-12
 
 
 def run_csqp(
@@ -99,9 +113,9 @@ def run_csqp(
     changed by less than ``cfg.early_stop_cost_rtol`` over the last chunk (CSQP's KKT test
     rarely fires on these problems: converged plans spent 30 of their 60 iterations on
     1e-5 cost changes); with ``stop``, also every ``cfg.feasibility_check_every``
-    iterations (a solver callback), stopping when it returns True. Fills ``stats`` and
-    returns the solution (copies): the iterate the stop test accepted, else the
-    solver's last."""
+    iterations (a solver callback) and once on the last iterate, stopping when it returns
+    a plan. Fills ``stats`` and returns the solution (copies): the plan the stop test
+    accepted, else the solver's last iterate."""
     chunk = cfg.early_stop_every if early_stop else 0
     callback = None
     if stop is not None and cfg.feasibility_check_every > 0:
@@ -119,7 +133,6 @@ def run_csqp(
         converged = bool(solver.solve(list(xs), list(us), n, False))
         done += int(solver.iter)
         if callback is not None and callback.fired:
-            stats.stopped_feasible = True
             break
         if converged or chunk <= 0:
             break
@@ -134,12 +147,17 @@ def run_csqp(
         if early_stop and _stalled(cfg, previous, cost, solver.gap_norm, solver.constraint_norm):
             break
         previous = cost
+    plan = callback.solution if callback is not None and callback.fired else None
+    if callback is not None and plan is None and callback.done % callback.every:
+        plan = stop(solver)  # the last iterate, unless the callback has just tested it
+    if plan is not None:
+        stats.stopped_feasible, stats.rolled_out = True, plan.rollout
     stats.converged = converged
     stats.solve_time = time.perf_counter() - t0
     stats.iterations = done
     stats.kkt, stats.constraint_norm = float(solver.KKT), float(solver.constraint_norm)
     stats.gap_norm = float(solver.gap_norm)
-    result = callback.solution if callback is not None and callback.fired else solution(solver)
+    result = (plan.xs, plan.us) if plan is not None else solution(solver)
     log.info(
         "CSQP: %d iterations in %.1f s, converged %s, KKT %.2e, constraints %.2e, gaps %.2e",
         stats.iterations,

@@ -10,7 +10,7 @@ pytest.importorskip("crocoddyl")
 pytest.importorskip("mim_solvers")
 
 from cwbp_planner.stage3.config import Stage3Config
-from cwbp_planner.stage3.csqp import PassStats, run_csqp
+from cwbp_planner.stage3.csqp import PassStats, StopPlan, run_csqp
 
 
 class FakeSolver:
@@ -76,19 +76,36 @@ def test_run_without_early_stop_calls_the_solver_once():
 def test_feasibility_stop_ends_at_the_first_check_after_the_plan_becomes_feasible():
     """A plan that the stop test accepts from iteration k on ends at the first check
     after k (every ``feasibility_check_every`` iterations, in one solver call); one it
-    never accepts runs to the budget."""
+    never accepts runs to the budget, its last iterate tested once more."""
     cfg = dataclasses.replace(CFG, early_stop_every=0, feasibility_check_every=5)
     for k, expected in ((12, 15), (5, 5), (1, 5)):
         solver, checks = FakeSolver([100]), []
 
         def feasible(s, checks=checks, k=k):
             checks.append(s.iter)
-            return s.iter >= k
+            return StopPlan(s.xs, s.us) if s.iter >= k else None
 
         stats = PassStats()
         run_csqp(solver, [0.0], [0.0], 40, stats, cfg, stop=feasible)
         assert stats.iterations == expected and stats.stopped_feasible
         assert checks == list(range(5, expected + 1, 5)) and solver.calls == 1
     solver, stats = FakeSolver([100]), PassStats()
-    run_csqp(solver, [0.0], [0.0], 40, stats, cfg, stop=lambda s: False)
+    run_csqp(solver, [0.0], [0.0], 40, stats, cfg, stop=lambda s: None)
     assert stats.iterations == 40 and not stats.stopped_feasible and solver.calls == 1
+
+
+def test_feasibility_stop_tests_the_last_iterate_and_keeps_the_plan_it_returns():
+    """The stop test's plan (here not the iterate: a rollout) is what `run_csqp` returns;
+    a budget that ends between checks has its last iterate tested once."""
+    cfg = dataclasses.replace(CFG, early_stop_every=0, feasibility_check_every=5)
+    solver, checks = FakeSolver([100]), []
+    plan = StopPlan([1.0, 2.0], [3.0], rollout=True)
+
+    def last_only(s):
+        checks.append(s.iter)
+        return plan if s.iter == 12 else None
+
+    stats = PassStats()
+    xs, us = run_csqp(solver, [0.0], [0.0], 12, stats, cfg, stop=last_only)
+    assert checks == [5, 10, 12] and stats.stopped_feasible and stats.rolled_out
+    assert [float(x) for x in xs] == plan.xs and [float(u) for u in us] == plan.us

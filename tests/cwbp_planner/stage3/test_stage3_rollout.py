@@ -1,0 +1,105 @@
+"""`rollout`: the closed-loop rollout of a CSQP iterate that still has dynamics gaps, and
+the feasibility stop test that accepts it."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from cwbp_planner.stage3.collision_pass import feasible_test
+from cwbp_planner.stage3.csqp import PassStats, build_shooting_problem, make_solver, run_csqp
+from cwbp_planner.stage3.feasibility import check_plan
+from cwbp_planner.stage3.rollout import closed_loop_rollout, feedback_gains
+from cwbp_planner.stage3.seed import balanced_controls
+from cwbp_planner.stage3.tolerances import DEFECT_TOL
+
+#: The most CSQP iterations spent looking for an iterate that fails on its defect alone.
+MAX_ITERATIONS = 40
+
+
+@pytest.fixture(scope="module")
+def gappy(ctx, flat):
+    """The flat-ground problem, its knot times, shooting problem and a CSQP solver at the
+    first iterate whose only failure under the independent check is its dynamics defect
+    (2e-3 on main's formulation, after 10 iterations): the case the rollout is for."""
+    problem = flat.problem(ctx)
+    cfg = dataclasses.replace(flat.CFG, early_stop_every=0)
+    ts = problem.knot_times(cfg.dt)
+    xs = [np.asarray(problem.state_reference(t), dtype=float) for t in ts]
+    xs[0] = np.asarray(problem.x0, dtype=float)
+    us, _ = balanced_controls(ctx, problem, ts, xs, cfg.dt, friction_facets=cfg.friction_facets)
+    shooting = build_shooting_problem(ctx, cfg, problem, ts)
+    solver = make_solver(shooting, cfg)
+    for _ in range(MAX_ITERATIONS):
+        run_csqp(solver, xs, us, 1, PassStats(), cfg, early_stop=False)
+        xs, us = solver.xs, solver.us
+        report = check_plan(
+            ctx, problem, ts, np.asarray(xs), np.asarray(us), kd=cfg.contact_gains[1], dt=cfg.dt
+        )
+        if report.reason.startswith("dynamics defect") and ";" not in report.reason:
+            return problem, cfg, ts, shooting, solver
+    pytest.fail(f"no iterate failed on its defect alone in {MAX_ITERATIONS} iterations")
+
+
+def deviation(ctx, xs, ys) -> float:
+    """Largest |x ⊖ y| over knots and tangent coordinates."""
+    return max(float(np.abs(ctx.state.diff(x, y)).max()) for x, y in zip(xs, ys, strict=True))
+
+
+def test_rollout_has_no_gaps_and_stays_within_the_iterates_gaps(ctx, gappy):
+    """The rollout's dynamics defect under the independent check is round-off, its
+    deviation from the iterate is of the order of the iterate's own defect, and CSQP's
+    feedback gains and DDP's give the same trajectory."""
+    problem, cfg, ts, shooting, solver = gappy
+    kd = cfg.contact_gains[1]
+    iterate = check_plan(
+        ctx, problem, ts, np.asarray(solver.xs), np.asarray(solver.us), kd=kd, dt=cfg.dt
+    )
+    assert DEFECT_TOL < iterate.dynamics_defect < 1e-2  # the case the rollout is for
+    xs, us = closed_loop_rollout(
+        ctx, shooting.runningModels, shooting.x0, solver.xs, solver.us, solver.K
+    )
+    report = check_plan(ctx, problem, ts, xs, us, kd=kd, dt=cfg.dt)
+    assert report.dynamics_defect < 1e-10
+    assert report.feasible, report.reason
+    assert deviation(ctx, xs, solver.xs) <= 2.0 * iterate.dynamics_defect
+    assert np.all(np.abs(us) <= np.asarray(ctx.effort) + 1e-12)
+    gains = feedback_gains(shooting, solver.xs, solver.us)
+    xs2, _ = closed_loop_rollout(
+        ctx, shooting.runningModels, shooting.x0, solver.xs, solver.us, gains
+    )
+    assert deviation(ctx, xs2, xs) <= 0.25 * iterate.dynamics_defect
+
+
+def test_open_loop_rollout_diverges_where_the_closed_loop_does_not(ctx, gappy):
+    """Without feedback the same controls leave the iterate (the floating base falls
+    away from it): the gains are what keep the rollout a plan."""
+    _, _, _, shooting, solver = gappy
+    zero = [np.zeros_like(k) for k in solver.K]
+    try:
+        xs, _ = closed_loop_rollout(
+            ctx, shooting.runningModels, shooting.x0, solver.xs, solver.us, zero
+        )
+    except FloatingPointError:
+        return
+    assert deviation(ctx, xs, solver.xs) > 10.0 * DEFECT_TOL
+
+
+def test_stop_test_returns_the_rollout_the_check_accepts_and_none_without_rollouts(ctx, gappy):
+    problem, cfg, ts, _, solver = gappy
+    cfg = dataclasses.replace(cfg, feasibility_check_every=5)
+    plan = feasible_test(ctx, cfg, problem, ts)(solver)
+    assert plan is not None and plan.rollout
+    assert check_plan(
+        ctx,
+        problem,
+        ts,
+        np.asarray(plan.xs),
+        np.asarray(plan.us),
+        kd=cfg.contact_gains[1],
+        dt=cfg.dt,
+    ).feasible
+    never = dataclasses.replace(cfg, rollout_gap=0.0)
+    assert feasible_test(ctx, never, problem, ts)(solver) is None
