@@ -1,13 +1,15 @@
 """Stage-3 speed: one full plan per (sequence, spawn) and Stage-3 setting, in one
 process, one plan at a time: "before" (CSQP pass 1, no early stop, no feasibility stop:
 the settings of the first Table I run), "stops" (the same with the early stop and the
-feasibility stop), "fddp" (FDDP pass 1 with limit barriers, and the stops) and "shipped"
-(the `Stage3Config` defaults). Prints one markdown table: the verdict, wall time [s] per
-stage, each run's time as a ratio of the "before" run of the same plan, the iterations
+feasibility stop), "fddp" (FDDP pass 1 with limit barriers, and the stops), "no-rollout"
+(the defaults without the closed-loop rollout in the feasibility stop) and "shipped" (the
+`Stage3Config` defaults). Prints one markdown table: the verdict, wall time [s] per stage,
+each run's time as a ratio of the first setting's run of the same plan, the iterations
 per pass, and the process's peak resident memory so far [GB].
 
     .venv/bin/python benchmarks/bench_stage3_speed.py [--sequences hole_step_over ...]
-        [--spawns 0,0 0.02,-0.03] [--configs before,feasible-stop,joint-rows,fddp,stops]
+        [--spawns 0,0 0.02,-0.03] [--configs before,feasible-stop,joint-rows,fddp,stops,
+        no-rollout,shipped]
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ CONFIGS = {
     ),
     "fddp": Stage3Config(pass1_solver="fddp", early_stop_every=10, feasibility_check_every=5),
     "joint-rows": Stage3Config(feasibility_check_every=5, limit_rows="joints"),
+    "no-rollout": Stage3Config(rollout_gap=0.0),
     "shipped": Stage3Config(),
 }
 
@@ -73,7 +76,7 @@ def main() -> None:
                 result = plan(_testbed(sequence), sequence, xy, None, cfg)
                 seconds = time.perf_counter() - t0
                 print(_row(name, sequence, xy, seconds, result, base), flush=True)
-                base = seconds if name == "before" else base
+                base = seconds if base is None else base
                 gc.collect()
 
 
