@@ -13,16 +13,24 @@ capsule's segment; ``tests/cwbp_gym/robot/test_collision_model.py`` re-checks ev
 primitive against the meshes.
 
 Poses are in the parent frame: ``centre`` [m]; capsules are the segment ``a``–``b`` [m]
-swept by ``radius`` [m]; boxes are axis-aligned in the parent frame with ``half`` [m].
+swept by ``radius`` [m]; boxes have half extents ``half`` [m] along their axes, the
+columns of ``rotation`` (parent frame; identity: axis-aligned).
+
+The hand is a box fitted to the rubber hand, and the palm's contact point (the planning
+frame ``left_palm``/``right_palm``, `palm_pose`) is the centre of the box's palm face: a
+palm held on a wall has the box flush with it, so planner, check and MuJoCo agree on
+where the hand is.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from itertools import product
 from typing import Literal
 
 __all__ = [
+    "PALM_TILT",
     "PROXY_SET",
     "REFINED_SET",
     "Box",
@@ -30,7 +38,11 @@ __all__ = [
     "CollisionSet",
     "Primitive",
     "Sphere",
+    "palm_pose",
 ]
+
+Matrix3 = tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]
+IDENTITY: Matrix3 = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -67,6 +79,7 @@ class Box:
     parent: str
     centre: tuple[float, float, float]
     half: tuple[float, float, float]
+    rotation: Matrix3 = IDENTITY  # rows of the (3, 3) matrix whose columns are the box axes
     kind: Literal["box"] = "box"
 
 
@@ -94,7 +107,41 @@ def _mirror(p: Primitive) -> Primitive:
         return Sphere(name=name, parent=parent, centre=flip(p.centre), radius=p.radius)
     if isinstance(p, Capsule):
         return Capsule(name=name, parent=parent, a=flip(p.a), b=flip(p.b), radius=p.radius)
-    return Box(name=name, parent=parent, centre=flip(p.centre), half=p.half)
+    # Reflect the axes (y -> -y) and flip the second one, so they stay right-handed.
+    rot = tuple(
+        (r[0], -r[1], r[2]) if i != 1 else (-r[0], r[1], -r[2]) for i, r in enumerate(p.rotation)
+    )
+    return Box(name=name, parent=parent, centre=flip(p.centre), half=p.half, rotation=rot)  # type: ignore[arg-type]
+
+
+# --- The hand and its palm -----------------------------------------------------------
+#: The rubber hand's fingers are moulded curled: a plane pressed on the hand's palm side
+#: touches the heel of the palm and the fingertips together when its normal is turned
+#: this far [rad] from the left hand link's −y towards its −x (the palm centre then stays
+#: 1 cm short of the plane; at 0° only the fingertips touch, at 16° only the heel).
+PALM_TILT = math.radians(14.0)
+_C, _S = math.cos(PALM_TILT), math.sin(PALM_TILT)
+#: The left hand box: its axes (x along the palm towards the fingertips, y = −z of the
+#: link, z the palm's inward normal) and the extents of the hand mesh along them, to
+#: 0.5 mm (fitted to ``example-robot-data``'s left_rubber_hand.STL, 9501 vertices).
+_LEFT_HAND = Box(
+    name="left_hand",
+    parent="left_rubber_hand",
+    centre=(0.0668, -0.0099, 0.0102),
+    half=(0.0717, 0.0537, 0.0226),
+    rotation=((_C, 0.0, _S), (-_S, 0.0, _C), (0.0, -1.0, 0.0)),
+)
+
+
+def palm_pose(side: Literal["left", "right"]) -> tuple[tuple[float, float, float], Matrix3]:
+    """The palm frame in its hand link: ``(offset [m], rotation rows)``: the centre of the
+    hand box's palm face, axes those of the box (z the palm's inward normal, as a sole
+    frame's: along the surface normal when the palm is flat on a surface)."""
+    box = _LEFT_HAND if side == "left" else _mirror(_LEFT_HAND)
+    assert isinstance(box, Box)
+    h = box.half[2]
+    offset = tuple(c - h * row[2] for c, row in zip(box.centre, box.rotation, strict=True))
+    return offset, box.rotation  # type: ignore[return-value]
 
 
 def _with_mirrors(prims: tuple[Primitive, ...]) -> tuple[Primitive, ...]:
@@ -108,8 +155,9 @@ _PROXY = _with_mirrors(
         Capsule(
             name="torso", parent="torso", a=(0.005, 0.0, 0.06), b=(0.005, 0.0, 0.22), radius=0.118
         ),
-        # Palm sphere enclosing the rubber hand (r_max = 0.078 about the palm centre).
-        Sphere(name="left_palm", parent="left_palm", centre=(0.0, -0.002, 0.0), radius=0.079),
+        # Palm sphere about the palm point enclosing the rubber hand (its farthest vertex
+        # is 7.9 cm away); Stage 2's frames are points, so it cannot turn with the hand.
+        Sphere(name="left_palm", parent="left_palm", centre=(0.0, 0.0, 0.0), radius=0.080),
         # Knee sphere about the knee joint (the knee cap and the top of the shin).
         Sphere(name="left_knee", parent="left_knee", centre=(0.0, 0.0, 0.0), radius=0.06),
         # Ankle sphere about the foot's centre (99 % of the foot mesh, r_max = 0.108).
@@ -202,7 +250,7 @@ _LEFT_ARM = (
         b=(0.03, 0.0, 0.0),
         radius=0.043,
     ),
-    Sphere(name="left_hand", parent="left_rubber_hand", centre=(0.066, -0.014, 0.01), radius=0.078),
+    _LEFT_HAND,
 )
 
 

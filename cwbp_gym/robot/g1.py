@@ -48,6 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from cwbp_gym.errors import RobotModelError
+from cwbp_gym.robot.collision_model import IDENTITY, Matrix3, palm_pose
 
 URDF_FILENAME = "g1_29dof_rev_1_0.urdf"
 _DESCRIPTION_SUBDIR = Path("share/example-robot-data/robots/g1_description")
@@ -130,22 +131,37 @@ _MOTOR_OF_JOINT_SUFFIX: tuple[tuple[str, str], ...] = (
 
 @dataclass(frozen=True, kw_only=True)
 class PlanningFrame:
-    """A named point frame rigidly attached to a link: ``offset`` [m] in the link frame."""
+    """A named frame rigidly attached to a link: ``offset`` [m] and ``rotation`` (rows of
+    the matrix whose columns are the frame's axes) in the link frame."""
 
     name: str
     link: str
     offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rotation: Matrix3 = IDENTITY
 
+
+_LEFT_PALM, _RIGHT_PALM = palm_pose("left"), palm_pose("right")
 
 #: The planning frames of the paper (torso, palms, knees, feet), used everywhere.
-#: Offsets from the link meshes: palm centre of the rubber hand; sole centre under
-#: the ankle-roll link (foot mesh spans x in [-0.066, 0.142], its sole at z = -0.0354).
+#: Palms: the centre of the hand box's palm face, z its inward normal
+#: (`collision_model.palm_pose`); feet: the sole centre under the ankle-roll link (foot
+#: mesh spans x in [-0.066, 0.142], its sole at z = -0.0354).
 PLANNING_FRAMES: dict[str, PlanningFrame] = {
     f.name: f
     for f in (
         PlanningFrame(name="torso", link="torso_link"),
-        PlanningFrame(name="left_palm", link="left_rubber_hand", offset=(0.066, -0.012, 0.01)),
-        PlanningFrame(name="right_palm", link="right_rubber_hand", offset=(0.066, 0.012, 0.01)),
+        PlanningFrame(
+            name="left_palm",
+            link="left_rubber_hand",
+            offset=_LEFT_PALM[0],
+            rotation=_LEFT_PALM[1],
+        ),
+        PlanningFrame(
+            name="right_palm",
+            link="right_rubber_hand",
+            offset=_RIGHT_PALM[0],
+            rotation=_RIGHT_PALM[1],
+        ),
         PlanningFrame(name="left_knee", link="left_knee_link"),
         PlanningFrame(name="right_knee", link="right_knee_link"),
         PlanningFrame(name="left_foot", link="left_ankle_roll_link", offset=(0.038, 0.0, -0.0354)),

@@ -33,6 +33,13 @@ _COMPILER_BLOCK = (
 )
 
 
+def _quat(rotation) -> list[float]:
+    """MuJoCo quaternion (w, x, y, z) of a rotation matrix (rows)."""
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.asarray(rotation, float).ravel())
+    return quat.tolist()
+
+
 def add_primitive_geom(body: mujoco.MjsBody, p: Primitive, *, rgba: tuple = (0.9, 0.4, 0.1, 0.35)):
     """Add primitive ``p`` (pose in ``body``'s frame) as a robot collision geom."""
     geom = body.add_geom(name=f"col_{p.name}", group=COLLISION_GROUP, rgba=list(rgba))
@@ -48,6 +55,7 @@ def add_primitive_geom(body: mujoco.MjsBody, p: Primitive, *, rgba: tuple = (0.9
         geom.type = mujoco.mjtGeom.mjGEOM_BOX
         geom.size = list(p.half)
         geom.pos = list(p.centre)
+        geom.quat = _quat(p.rotation)
     geom.contype, geom.conaffinity = ROBOT_CONTYPE, ROBOT_CONAFFINITY
     geom.condim = 3
     geom.density = 0.0
@@ -117,6 +125,7 @@ def build_mujoco_spec(
         spec.body(frame.link).add_site(
             name=frame.name,
             pos=list(frame.offset),
+            quat=_quat(frame.rotation),
             size=[0.015, 0, 0],
             rgba=[0.1, 0.8, 0.2, 1],
             group=4,

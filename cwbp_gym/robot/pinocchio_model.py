@@ -47,7 +47,8 @@ def build_pinocchio_model(locked: tuple[str, ...] = g1.DEFAULT_LOCKED_JOINTS) ->
         if not model.existFrame(frame.link):
             raise RobotModelError(f"planning frame {frame.name!r}: no link {frame.link!r}")
         parent = model.frames[model.getFrameId(frame.link)]
-        placement = parent.placement * pin.SE3(np.eye(3), np.asarray(frame.offset))
+        local = pin.SE3(np.asarray(frame.rotation, float), np.asarray(frame.offset))
+        placement = parent.placement * local
         model.addFrame(
             pin.Frame(
                 frame.name,
@@ -89,7 +90,7 @@ def build_collision_model(model: Any, collision_set: CollisionSet = REFINED_SET)
             local = pin.SE3(_segment_rotation(a, b), (a + b) / 2.0)
         elif isinstance(p, Box):
             shape = coal.Box(*(2.0 * np.asarray(p.half)))
-            local = pin.SE3(np.eye(3), np.asarray(p.centre))
+            local = pin.SE3(np.asarray(p.rotation, float), np.asarray(p.centre))
         obj = pin.GeometryObject(
             p.name, frame.parentJoint, frame_id, frame.placement * local, shape
         )

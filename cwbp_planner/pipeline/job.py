@@ -38,23 +38,44 @@ def run_job(spec: JobSpec) -> Plan:
 
 def dynamics_defect(plan: Plan, meta: DatasetMeta) -> float:
     """``cwbp-planner validate`` hook: the plan's dynamics defect recomputed with the robot
-    model (contact-constrained forward dynamics of `cwbp_planner.stage3.feasibility`)."""
+    model (contact-constrained forward dynamics of `cwbp_planner.stage3.feasibility`,
+    with the Baumgarte gains the plan was made with; a position gain holds each contact
+    to its target, which comes from the plan's sequence in the registry)."""
+    from cwbp_gym.registry import load_sequence, load_testbed
     from cwbp_gym.robot.pinocchio_model import build_pinocchio_model
     from cwbp_planner.stage3.feasibility import contact_dynamics
+    from cwbp_planner.stage3.testbed import stage3_phases
 
     if plan.tau is None or len(plan.t) < 2:
         return float("nan")
     model = build_pinocchio_model()
     data = model.createData()
     gains = meta.planner_config.get("stage3", {}).get("contact_gains", [0.0, 50.0])
-    kd, ees = float(gains[1]), meta.layout.end_effectors
+    gains = (float(gains[0]), float(gains[1]))
+    if gains[0]:
+        seq = load_sequence(plan.sequence)
+        tb = load_testbed(seq.testbed)
+        shift = np.r_[np.asarray(plan.initial_base_xy) - np.asarray(tb.start.base_xy), 0.0]
+        held = [p.contacts for p in stage3_phases(tb, seq, shift)]
+    else:  # no position gain: only which frames hold a contact matters
+        ees = meta.layout.end_effectors
+        held = [
+            tuple(_Held(ee) for j, ee in enumerate(ees) if row[j]) for row in plan.active_contacts
+        ]
     worst = 0.0
     for k in range(len(plan.t) - 1):
         dt = plan.t[k + 1] - plan.t[k]
-        frames = [ee for j, ee in enumerate(ees) if plan.active_contacts[plan.phase_index[k], j]]
-        a, _ = contact_dynamics(model, data, plan.q[k], plan.v[k], plan.tau[k], frames, kd)
+        contacts = held[plan.phase_index[k]]
+        a, _ = contact_dynamics(model, data, plan.q[k], plan.v[k], plan.tau[k], contacts, gains)
         v_next = plan.v[k] + dt * a
         q_next = pin.integrate(model, plan.q[k], dt * v_next)
         err = np.concatenate([pin.difference(model, q_next, plan.q[k + 1]), plan.v[k + 1] - v_next])
         worst = max(worst, float(np.abs(err).max()))
     return worst
+
+
+class _Held:
+    """A held contact without a target (the dynamics need none without a position gain)."""
+
+    def __init__(self, frame: str):
+        self.frame, self.position, self.rotation = frame, np.zeros(3), np.eye(3)

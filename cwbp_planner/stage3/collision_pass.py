@@ -111,11 +111,11 @@ def feasible_test(ctx: RobotContext, cfg: Stage3Config, problem, ts) -> StopTest
     allows one and the check accepts that, else None."""
     if cfg.feasibility_check_every <= 0:
         return None
-    kd, gate = cfg.contact_gains[1], cfg.feasibility_gap_gate * DEFECT_TOL
+    gate = cfg.feasibility_gap_gate * DEFECT_TOL
 
     def accepted(xs, us) -> bool:
         return check_plan(
-            ctx, problem, ts, np.asarray(xs), np.asarray(us), kd=kd, dt=cfg.dt
+            ctx, problem, ts, np.asarray(xs), np.asarray(us), gains=cfg.contact_gains, dt=cfg.dt
         ).feasible
 
     def feasible(solver):

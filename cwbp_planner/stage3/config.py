@@ -29,6 +29,10 @@ class Stage3Config:
     torso_weight: float = 0.3
     #: Orientation tracking of feet towards their next contact surface (rad^-2).
     w_foot_orientation: float = 1e2
+    #: A palm's normal along its contact surface's (rad^-2), while it holds the contact
+    #: and before it: the hand box is then flush with the surface (a tilt of 10° pushes
+    #: the box's heel or fingertips 1.2 cm into it, half the penetration tolerance).
+    w_palm_orientation: float = 1e2
     #: State regularisation to the IK reference, w_xReg: keeps posture near the seed.
     w_xreg: float = 1.0
     w_xreg_terminal: float = 1e2
@@ -52,11 +56,19 @@ class Stage3Config:
     w_friction_barrier_pass2: float = 10.0
     #: Facets of the linearised palm/knee friction cone (inner approximation).
     friction_facets: int = 4
-    #: Baumgarte gains of the contact models (position [1/s²], velocity [1/s]). The
-    #: velocity gain is 1/dt: with explicit Euler a contact's velocity error then dies in
-    #: one knot; at 2/dt it flips sign every knot without decaying, and pass 1 stalled
-    #: with gaps ~60 at the palms' wrists (hole_step_on).
-    contact_gains: tuple[float, float] = (0.0, 25.0)
+    #: Baumgarte gains of the contact models (position [1/s²], velocity [1/s]) against
+    #: each contact's target. The velocity gain is 1/dt: with explicit Euler a contact's
+    #: velocity error then dies in one knot; at 2/dt it flips sign every knot without
+    #: decaying, and pass 1 stalled with gaps ~60 at the palms' wrists (hole_step_on).
+    #: The position gain is 1/dt² (a position error dies in one knot too): Euler steps
+    #: move a held frame by −dt² J̇v each knot, and without it a flat-ground stance foot
+    #: slid 2.9 cm in 0.4 s (1.6 cm at 0.25/dt², 0.56 cm at 1/dt²).
+    contact_gains: tuple[float, float] = (625.0, 25.0)
+    #: A contact frame within this of its target [m, per axis] at the knot it lands on
+    #: (hard): the position gain holds a contact where it lands, not where it should. At
+    #: 4 mm feet landed 4-8 mm off, and the knot that corrects that jolted the held palms
+    #: 1.2 cm along their jambs (hole_step_over, obstructed_left_step).
+    landing_tolerance: float = 0.002
 
     # --- collisions (eq. 9) -------------------------------------------------------------
     #: Signed-distance lower bound of every collision pair [m].

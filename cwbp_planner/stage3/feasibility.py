@@ -4,19 +4,20 @@ Recomputed from the plan's arrays with Pinocchio and coal only — never from th
 report:
 
 * dynamics defect ``max_k ‖x_{k+1} ⊖ f(x_k, u_k)‖∞`` with ``f`` the contact-constrained
-  forward dynamics (rigid contacts with Stage 3's Baumgarte velocity gain; feet constrain
-  the sole frame's spatial acceleration, palms/knees the point's classical acceleration),
-  Euler-integrated — solved here from the KKT system
-  ``[M Jᵀ; J 0] [a; −λ] = [S τ − b; −J̇v − k_d J v]``;
+  forward dynamics (rigid contacts with Stage 3's Baumgarte gains against the scheduled
+  contact placements; feet constrain the sole frame's spatial acceleration, palms/knees
+  the point's classical acceleration), Euler-integrated — solved here from the KKT system
+  ``[M Jᵀ; J 0] [a; −λ] = [S τ − b; −J̇v − k_p e − k_d J v]``;
+* every held contact frame within ``CONTACT_TOL`` of its surface's plane and within
+  ``SLIP_TOL`` of its scheduled target along the surface;
 * joint position, velocity and torque limits (violation ≤ ``LIMIT_TOL``);
 * contact forces inside their cones: true Coulomb cones ``‖f_t‖ ≤ μ f_n``, unilateral
   ``f_n ≥ 0`` and, for feet, the centre of pressure inside the sole rectangle (violation
   ≤ ``CONE_TOL``);
 * the largest penetration over every refined self-collision pair and every robot–obstacle
-  pair ≤ 2.5 cm. A contact frame's primitives are exempt against the obstacle they touch
-  while touching it, and within `CONTACT_TRANSITION` of that contact may overlap it by
-  their `contact_depth` (the palm sphere is centred on the palm frame, so touching needs
-  that overlap); penetration is then measured for the contact point, not the sphere.
+  pair ≤ 2.5 cm, at every knot: none is exempt, a contact's own hand or sole box against
+  the obstacle it stands or leans on included (flush there, so it measures how far the
+  box is turned or pushed into it).
 """
 
 from __future__ import annotations
@@ -28,10 +29,25 @@ import pinocchio as pin
 
 from cwbp_gym.robot import g1
 from cwbp_planner.stage3.collision_residual import pair_distances
-from cwbp_planner.stage3.problem import FOOT_HALF_SIZE, RobotContext, Stage3Problem, pair_allowances
-from cwbp_planner.stage3.tolerances import CONE_TOL, DEFECT_TOL, LIMIT_TOL, PENETRATION_TOL
+from cwbp_planner.stage3.problem import FOOT_HALF_SIZE, RobotContext, Stage3Problem
+from cwbp_planner.stage3.tolerances import (
+    CONE_TOL,
+    CONTACT_TOL,
+    DEFECT_TOL,
+    LIMIT_TOL,
+    PENETRATION_TOL,
+    SLIP_TOL,
+)
 
-__all__ = ["CONE_TOL", "DEFECT_TOL", "LIMIT_TOL", "PENETRATION_TOL", "check_plan"]
+__all__ = [
+    "CONE_TOL",
+    "CONTACT_TOL",
+    "DEFECT_TOL",
+    "LIMIT_TOL",
+    "PENETRATION_TOL",
+    "SLIP_TOL",
+    "check_plan",
+]
 
 
 @dataclass
@@ -44,32 +60,44 @@ class FeasibilityReport:
     joint_velocity_violation: float
     torque_violation: float
     cone_violation: float
+    contact_offset: float = 0.0  # [m] largest distance of a held contact frame off its surface
+    contact_slip: float = 0.0  # [m] largest distance along its surface from its target
     #: Per knot (N + 1,): smallest signed distance [m] and smallest joint-limit margin [rad].
     min_distance: np.ndarray = field(default_factory=lambda: np.zeros(0))
     joint_margin: np.ndarray = field(default_factory=lambda: np.zeros(0))
     forces: dict[str, np.ndarray] = field(default_factory=dict)
 
 
-def contact_dynamics(model, data, q, v, tau, frames, kd: float):
-    """Constrained forward dynamics. Returns ``(a (nv,), {frame: world wrench (6,)})``."""
+def contact_dynamics(model, data, q, v, tau, contacts, gains: tuple[float, float]):
+    """Constrained forward dynamics with crocoddyl's Baumgarte stabilisation: a held
+    contact's acceleration is ``−k_p e − k_d ν`` with ``e`` its placement error against
+    its target (feet: ``log6(M_ref⁻¹ M)`` in the sole frame; palms/knees: ``p − p_ref``,
+    world-aligned) and ``ν`` its velocity. ``contacts``: `SurfaceContact` (or any object
+    with ``frame``, ``position`` (3,) [m] and ``rotation`` (3, 3)); ``gains``: ``(k_p
+    [1/s²], k_d [1/s])``. Returns ``(a (nv,), {frame: world wrench (6,)})``."""
+    kp, kd = float(gains[0]), float(gains[1])
     pin.computeAllTerms(model, data, q, v)
     pin.updateFramePlacements(model, data)
     rows, drift, dims = [], [], []
     rotations = []
-    for f in frames:
-        fid = model.getFrameId(f)
-        if f in g1.FOOT_FRAMES:  # 6D: spatial acceleration and twist in the sole frame
+    for c in contacts:
+        fid = model.getFrameId(c.frame)
+        if c.frame in g1.FOOT_FRAMES:  # 6D: spatial acceleration and twist in the sole frame
             jac = pin.getFrameJacobian(model, data, fid, pin.LOCAL)
             acc = pin.getFrameAcceleration(model, data, fid, pin.LOCAL).vector
             vel = pin.getFrameVelocity(model, data, fid, pin.LOCAL).vector
+            if kp:
+                ref = pin.SE3(np.asarray(c.rotation, float), np.asarray(c.position, float))
+                acc = acc + kp * pin.log6(ref.actInv(data.oMf[fid])).vector
             n = 6
         else:  # 3D: classical acceleration of the point, world-aligned
             jac = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
-            a3 = pin.getFrameClassicalAcceleration(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
-            acc, vel = (
-                a3.linear,
-                pin.getFrameVelocity(model, data, fid, pin.LOCAL_WORLD_ALIGNED).linear,
-            )
+            acc = pin.getFrameClassicalAcceleration(
+                model, data, fid, pin.LOCAL_WORLD_ALIGNED
+            ).linear
+            vel = pin.getFrameVelocity(model, data, fid, pin.LOCAL_WORLD_ALIGNED).linear
+            if kp:
+                acc = acc + kp * (data.oMf[fid].translation - np.asarray(c.position, float))
             n = 3
         rows.append(jac)
         drift.append(acc + kd * vel)
@@ -84,12 +112,12 @@ def contact_dynamics(model, data, q, v, tau, frames, kd: float):
     sol = np.linalg.solve(kkt, np.concatenate([tau_full - data.nle, -gamma]))
     a, lam = sol[: model.nv], -sol[model.nv :]
     forces, i = {}, 0
-    for f, n, rot in zip(frames, dims, rotations, strict=True):
+    for c, n, rot in zip(contacts, dims, rotations, strict=True):
         wrench = np.zeros(6)  # world-aligned, about the contact frame's origin
         wrench[:3] = rot @ lam[i : i + 3]
         if n == 6:
             wrench[3:] = rot @ lam[i + 3 : i + 6]
-        forces[f] = wrench
+        forces[c.frame] = wrench
         i += n
     return a, forces
 
@@ -113,19 +141,24 @@ def check_plan(
     xs: np.ndarray,
     us: np.ndarray,
     *,
-    kd: float,
+    gains: tuple[float, float],
     dt: float,
 ) -> FeasibilityReport:
-    """Check the plan ``(t (N+1,), xs (N+1, nx), us (N, nu))`` of ``problem``."""
+    """Check the plan ``(t (N+1,), xs (N+1, nx), us (N, nu))`` of ``problem``, its
+    dynamics with the contact models' Baumgarte ``gains`` ``(k_p [1/s²], k_d [1/s])``."""
     model, nq = ctx.model, ctx.model.nq
     data = model.createData()
-    defect, cone = 0.0, 0.0
+    defect, cone, off_plane, slip = 0.0, 0.0, 0.0, 0.0
     forces: dict[str, np.ndarray] = {}
     for k in range(len(us)):
         phase = problem.phases[problem.phase_at(t[k])]
-        frames = [c.frame for c in phase.contacts]
         q, v = xs[k, :nq], xs[k, nq:]
-        a, wrenches = contact_dynamics(model, data, q, v, us[k], frames, kd)
+        a, wrenches = contact_dynamics(model, data, q, v, us[k], phase.contacts, gains)
+        for c in phase.contacts:  # data holds this knot's frame placements
+            e = data.oMf[model.getFrameId(c.frame)].translation - np.asarray(c.position)
+            normal = np.asarray(c.rotation)[:, 2]
+            off_plane = max(off_plane, abs(float(e @ normal)))
+            slip = max(slip, float(np.linalg.norm(e - (e @ normal) * normal)))
         v_next = v + dt * a
         x_next = np.concatenate([pin.integrate(model, q, dt * v_next), v_next])
         err = ctx.state.diff(x_next, xs[k + 1])
@@ -147,12 +180,9 @@ def check_plan(
 
     min_d = np.full(len(t), np.inf)
     all_pairs = ctx.self_pairs + [pid for pid, _, _ in ctx.env_pairs]
-    for k, tk in enumerate(t):
-        allow = pair_allowances(ctx, problem.phases, tk)
-        ids = [p for p in all_pairs if allow.get(p, 0.0) < np.inf]
-        if ids:
-            slack = np.array([allow.get(p, 0.0) for p in ids])
-            min_d[k] = (pair_distances(ctx, xs[k, :nq], ids) + slack).min()
+    if all_pairs:
+        for k in range(len(t)):
+            min_d[k] = pair_distances(ctx, xs[k, :nq], all_pairs).min()
     penetration = float(max(0.0, -min_d.min()))
 
     checks = [
@@ -162,6 +192,15 @@ def check_plan(
         (tau_violation <= LIMIT_TOL, f"torque limit violated by {tau_violation:.2e} N m"),
         (cone <= CONE_TOL, f"contact force outside its cone by {cone:.2e}"),
         (penetration <= PENETRATION_TOL, f"penetration {penetration * 100:.1f} cm > 2.5 cm"),
+        (
+            off_plane <= CONTACT_TOL,
+            f"a held contact {off_plane * 100:.1f} cm off its surface > {CONTACT_TOL * 100:g} cm",
+        ),
+        (
+            slip <= SLIP_TOL,
+            f"a held contact {slip * 100:.1f} cm along its surface from its target"
+            f" > {SLIP_TOL * 100:g} cm",
+        ),
     ]
     failed = [msg for ok, msg in checks if not ok]
     return FeasibilityReport(
@@ -173,6 +212,8 @@ def check_plan(
         joint_velocity_violation=vel_violation,
         torque_violation=tau_violation,
         cone_violation=cone,
+        contact_offset=off_plane,
+        contact_slip=slip,
         min_distance=min_d,
         joint_margin=margin,
         forces=forces,

@@ -31,7 +31,14 @@ from cwbp_planner.stage3.csqp import (
 )
 from cwbp_planner.stage3.feasibility import FeasibilityReport, check_plan
 from cwbp_planner.stage3.problem import RobotContext, Stage3Problem
-from cwbp_planner.stage3.tolerances import CONE_TOL, DEFECT_TOL, LIMIT_TOL, PENETRATION_TOL
+from cwbp_planner.stage3.tolerances import (
+    CONE_TOL,
+    CONTACT_TOL,
+    DEFECT_TOL,
+    LIMIT_TOL,
+    PENETRATION_TOL,
+    SLIP_TOL,
+)
 
 
 def check_result(
@@ -39,7 +46,7 @@ def check_result(
 ) -> FeasibilityReport:
     """The independent feasibility check of a Stage-3 result."""
     return check_plan(
-        ctx, problem, result.t, result.xs, result.us, kd=cfg.contact_gains[1], dt=cfg.dt
+        ctx, problem, result.t, result.xs, result.us, gains=cfg.contact_gains, dt=cfg.dt
     )
 
 
@@ -54,6 +61,8 @@ def violation(report: FeasibilityReport) -> float:
         report.torque_violation / LIMIT_TOL,
         report.cone_violation / CONE_TOL,
         report.max_penetration / PENETRATION_TOL,
+        report.contact_offset / CONTACT_TOL,
+        report.contact_slip / SLIP_TOL,
         1.0 + 1e-9,
     )
 

@@ -188,12 +188,47 @@ def _add_contacts(ctx, cfg, phase, contacts, costs, constraints) -> None:
             )
 
 
-def _next_foot_rotation(problem: Stage3Problem, frame: str, phase: int) -> np.ndarray | None:
+def _add_landings(ctx, cfg, problem: Stage3Problem, t: float, constraints) -> None:
+    """At the first knot of a contact (the frame was free, or held elsewhere, one knot
+    before), the frame within ``landing_tolerance`` of its target, per axis (hard): the
+    contact model's position gain holds a contact where it lands, not where it should."""
+    if t < 0.5 * cfg.dt or cfg.landing_tolerance <= 0:
+        return
+    before = {
+        c.frame: np.asarray(c.position)
+        for c in problem.phases[problem.phase_at(t - cfg.dt)].contacts
+    }
+    bound = np.full(3, cfg.landing_tolerance)
+    for c in problem.phases[problem.phase_at(t)].contacts:
+        if c.frame in before and np.allclose(before[c.frame], c.position):
+            continue
+        residual = crocoddyl.ResidualModelFrameTranslation(
+            ctx.state, ctx.model.getFrameId(c.frame), np.asarray(c.position), ctx.actuation.nu
+        )
+        constraints.addConstraint(
+            f"{c.frame}_landing",
+            crocoddyl.ConstraintModelResidual(ctx.state, residual, -bound, bound),
+        )
+
+
+def _next_contact_rotation(problem: Stage3Problem, frame: str, phase: int) -> np.ndarray | None:
     for p in problem.phases[phase:]:
         for c in p.contacts:
             if c.frame == frame:
                 return np.asarray(c.rotation)
     return None
+
+
+def _normal_alignment(
+    state, fid: int, rotation: np.ndarray, nu: int
+) -> crocoddyl.CostModelResidual:
+    """A frame's z axis along ``rotation``'s (a surface normal), free to turn about it:
+    the tilt components (x, y) of ``log3(R_ref^T R)``, which vanish exactly when the
+    remaining rotation is about the normal."""
+    r = crocoddyl.ResidualModelFrameRotation(state, fid, rotation, nu)
+    return crocoddyl.CostModelResidual(
+        state, crocoddyl.ActivationModelWeightedQuad(np.array([1.0, 1.0, 0.0])), r
+    )
 
 
 def knot_model(
@@ -219,6 +254,7 @@ def knot_model(
     costs = crocoddyl.CostModelSum(state, nu)
     constraints = crocoddyl.ConstraintModelManager(state, nu)
     _add_contacts(ctx, cfg, phase, contacts, costs, constraints)
+    _add_landings(ctx, cfg, problem, t, constraints)
     _add_tracking(ctx, cfg, problem, t, k_phase, costs, terminal)
 
     nj = m.nv - 6
@@ -270,11 +306,23 @@ def knot_model(
 
 def _add_tracking(ctx, cfg, problem, t, k_phase, costs, terminal: bool) -> None:
     """Frame tracking of the guides (eq. 10's goal term) for the frames not in contact,
-    and the swing feet's orientation towards their next contact surface."""
+    the swing feet's orientation towards their next contact surface, and the palms'
+    normals along their current or next contact surface's."""
     state, nu, m = ctx.state, ctx.actuation.nu, ctx.model
-    in_contact = {c.frame for c in problem.phases[k_phase].contacts}
+    in_contact = {c.frame: c for c in problem.phases[k_phase].contacts}
     w_goal = cfg.w_goal_terminal if terminal else cfg.w_goal
     refs = problem.frame_reference(t)
+    for frame in g1.PALM_FRAMES:
+        # A palm's normal along its surface's while it holds the contact and while it
+        # approaches it (a 3D contact holds the point only).
+        c = in_contact.get(frame)
+        rot = np.asarray(c.rotation) if c else _next_contact_rotation(problem, frame, k_phase)
+        if rot is not None:
+            costs.addCost(
+                f"{frame}_orientation",
+                _normal_alignment(state, m.getFrameId(frame), rot, nu),
+                cfg.w_palm_orientation,
+            )
     for frame in problem.tracked_frames:
         if frame in in_contact:
             continue
@@ -284,7 +332,7 @@ def _add_tracking(ctx, cfg, problem, t, k_phase, costs, terminal: bool) -> None:
         weight = w_goal * (cfg.torso_weight if frame == "torso" else 1.0)
         costs.addCost(f"{frame}_goal", crocoddyl.CostModelResidual(state, residual), weight)
         if frame in g1.FOOT_FRAMES:
-            rot = _next_foot_rotation(problem, frame, k_phase)
+            rot = _next_contact_rotation(problem, frame, k_phase)
             if rot is not None:
                 r = crocoddyl.ResidualModelFrameRotation(state, m.getFrameId(frame), rot, nu)
                 costs.addCost(
@@ -307,77 +355,16 @@ def _collision_constraint(ctx, cfg, problem, t, pairs, lower_override):
     )
 
 
-#: Contact transition window [s]: this long before a contact starts and after it ends,
-#: the contact link's primitives may overlap the obstacle carrying the surface by as much
-#: as they do at the contact itself (`contact_depth`); the contact point stays outside.
-CONTACT_TRANSITION = 1.0
-
-
-def contact_depth(frame: str, primitive: str) -> float:
-    """How deep [m] the refined ``primitive`` reaches beyond planning frame ``frame`` when
-    the frame touches a plane in the best orientation: ``max(0, -sd(frame, primitive))``.
-
-    A palm sphere centred on the palm frame reaches ~its radius (7.6 cm); a foot box whose
-    sole carries the foot frame reaches 0."""
-    pf = g1.PLANNING_FRAMES[frame]
-    prim = REFINED_SET.by_name()[primitive]
-    if prim.parent != pf.link:
-        return 0.0
-    p = np.asarray(pf.offset, float)
-    kind = type(prim).__name__
-    if kind == "Sphere":
-        sd = np.linalg.norm(p - np.asarray(prim.centre)) - prim.radius
-    elif kind == "Capsule":
-        a, b = np.asarray(prim.a), np.asarray(prim.b)
-        s = np.clip(np.dot(p - a, b - a) / max(np.dot(b - a, b - a), 1e-12), 0.0, 1.0)
-        sd = np.linalg.norm(p - (a + s * (b - a))) - prim.radius
-    elif kind == "Box":
-        e = np.abs(p - np.asarray(prim.centre)) - np.asarray(prim.half)
-        sd = np.linalg.norm(np.maximum(e, 0.0)) + min(float(e.max()), 0.0)
-    else:  # pragma: no cover - REFINED_SET holds spheres, capsules and boxes only
-        raise TypeError(f"contact_depth: unsupported primitive {kind}")
-    return float(max(0.0, -sd))
-
-
-def _contact_intervals(
-    phases: Sequence[Stage3Phase],
-) -> dict[tuple[str, str], list[tuple[float, float]]]:
-    """(frame, obstacle) -> [(start, end)] [s] of the phases where the frame touches it."""
-    out: dict[tuple[str, str], list[tuple[float, float]]] = {}
-    t = 0.0
-    for phase in phases:
-        for c in phase.contacts:
-            if not c.obstacle:
-                continue
-            spans = out.setdefault((c.frame, c.obstacle), [])
-            if spans and abs(spans[-1][1] - t) < 1e-9:
-                spans[-1] = (spans[-1][0], t + phase.duration)
-            else:
-                spans.append((t, t + phase.duration))
-        t += phase.duration
-    return out
-
-
 def pair_allowances(ctx: RobotContext, phases: Sequence[Stage3Phase], t: float) -> dict[int, float]:
-    """Environment pairs with an allowed overlap at time ``t`` [s]: pair id -> metres.
-
-    ``inf`` (exempt) for a contact frame's primitives against the obstacle it touches in
-    the phase active at ``t``; `contact_depth` within `CONTACT_TRANSITION` of that contact
-    (approach and departure). Every other pair keeps the full constraint."""
-    active = {(c.frame, c.obstacle) for c in phases[phase_index(phases, t)].contacts}
-    allowed: dict[tuple[str, str], float] = {}
-    for (frame, obstacle), spans in _contact_intervals(phases).items():
-        link_prims = contact_primitives(frame)
-        if (frame, obstacle) in active:
-            for prim in link_prims:
-                allowed[(prim, obstacle)] = np.inf
-            continue
-        if any(s - CONTACT_TRANSITION <= t <= e + CONTACT_TRANSITION for s, e in spans):
-            for prim in link_prims:
-                key = (prim, obstacle)
-                allowed[key] = max(allowed.get(key, 0.0), contact_depth(frame, prim))
-    return {
-        pid: allowed[(prim, obs)]
-        for pid, prim, obs in ctx.env_pairs
-        if allowed.get((prim, obs), 0.0) > 0.0
+    """Environment pairs exempt from collision constraints at time ``t`` [s]: pair id ->
+    ``inf``. A contact frame's primitives are exempt against the obstacle carrying its
+    surface during the phases that hold the contact, and only then (the hand box and the
+    sole box are flush with the surface there; their orientation is held to it by the
+    contact model or a cost). Every other pair keeps the full constraint."""
+    exempt = {
+        (prim, c.obstacle)
+        for c in phases[phase_index(phases, t)].contacts
+        if c.obstacle
+        for prim in contact_primitives(c.frame)
     }
+    return {pid: np.inf for pid, prim, obs in ctx.env_pairs if (prim, obs) in exempt}

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
@@ -31,6 +31,8 @@ class IKTask:
     positions: Mapping[str, np.ndarray]
     position_weights: Mapping[str, float]
     rotations: Mapping[str, np.ndarray]
+    #: World directions (3,) of frames' z axes (a palm's normal along its surface's).
+    normals: Mapping[str, np.ndarray] = field(default_factory=dict)
     com_xy: np.ndarray | None = None  # (2,) [m]
     com_weight: float = 10.0
     rotation_weight: float = 100.0  # [1/rad²]
@@ -86,7 +88,7 @@ def solve_ik(
     data = model.createData()
     q = q_init.copy()
     lo, hi = model.lowerPositionLimit, model.upperPositionLimit
-    ids = {f: model.getFrameId(f) for f in {*task.positions, *task.rotations}}
+    ids = {f: model.getFrameId(f) for f in {*task.positions, *task.rotations, *task.normals}}
     err_norm = np.inf
     kept, objects = np.zeros(0, int), []
     for it in range(iterations):
@@ -118,6 +120,13 @@ def solve_ik(
             w = np.sqrt(task.rotation_weight)
             rows.append(w * jac)
             errs.append(w * err)
+        for f, n in task.normals.items():
+            # d(R e_z)/dt = ω × R e_z: the axis error's Jacobian is −[R e_z]× J_ω.
+            jac = pin.getFrameJacobian(model, data, ids[f], pin.LOCAL_WORLD_ALIGNED)[3:]
+            z = data.oMf[ids[f]].rotation[:, 2]
+            w = np.sqrt(task.rotation_weight)
+            rows.append(-w * pin.skew(z) @ jac)
+            errs.append(w * (z - np.asarray(n)))
         if task.com_xy is not None:
             com = pin.centerOfMass(model, data, q)
             jcom = pin.jacobianCenterOfMass(model, data, q)
@@ -190,13 +199,14 @@ def boundary_posture(
     com_weight_braced: float = 1.0,
     collisions: IKCollisions | None = None,
 ) -> tuple[np.ndarray, float]:
-    """IK posture at a phase boundary: held frames on target, free frames at the guide,
-    CoM over the held feet. Weights order the terms: held contacts (``held_weight``) over
+    """IK posture at a phase boundary: held frames on target (feet at their surface's
+    orientation, palms' normals along theirs), free frames at the guide, CoM over the
+    held feet. Weights order the terms: held contacts (``held_weight``) over
     collision bounds (``IKCollisions.weight``) over CoM (``com_weight``;
     ``com_weight_braced`` while a palm or knee is held too: over a single foot the CoM
     term pulled the held contacts of the tilted stairs 10-12 cm off target, IK residual
     9.8 vs 0.2) over the guides."""
-    positions, weights, rotations = {}, {}, {}
+    positions, weights, rotations, normals = {}, {}, {}, {}
     for f, p in guide.items():
         positions[f] = np.asarray(p)
         weights[f] = torso_weight if f == "torso" else free_weight
@@ -204,10 +214,13 @@ def boundary_posture(
         positions[f], weights[f] = np.asarray(p), held_weight
         if f in g1.FOOT_FRAMES:
             rotations[f] = np.asarray(rot)
+        elif f in g1.PALM_FRAMES:  # the hand box flush with the surface, any turn about it
+            normals[f] = np.asarray(rot)[:, 2]
     task = IKTask(
         positions=positions,
         position_weights=weights,
         rotations=rotations,
+        normals=normals,
         com_xy=contacts.support_xy(),
         com_weight=(
             com_weight if all(f in g1.FOOT_FRAMES for f in contacts.held) else com_weight_braced

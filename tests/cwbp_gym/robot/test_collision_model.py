@@ -29,7 +29,8 @@ def _inside(p, v: np.ndarray) -> np.ndarray:
         t = np.clip((v - a) @ (b - a) / ((b - a) @ (b - a)), 0.0, 1.0)
         return np.linalg.norm(v - (a + t[:, None] * (b - a)), axis=1) <= p.radius + TOL
     assert isinstance(p, Box)
-    return np.all(np.abs(v - np.asarray(p.centre)) <= np.asarray(p.half) + TOL, axis=1)
+    local = (v - np.asarray(p.centre)) @ np.asarray(p.rotation)  # coordinates on the box axes
+    return np.all(np.abs(local) <= np.asarray(p.half) + TOL, axis=1)
 
 
 @pytest.mark.parametrize("prim", REFINED_SET.primitives, ids=lambda p: p.name)

@@ -89,6 +89,7 @@ def test_fk_com_and_mass_matrix_agree(models):
         for name in g1.PLANNING_FRAMES:
             f = pd.oMf[pm.getFrameId(name)]
             worst_p = max(worst_p, np.abs(f.translation - md.site(name).xpos).max())
+            worst_r = max(worst_r, np.abs(f.rotation - md.site(name).xmat.reshape(3, 3)).max())
         np.testing.assert_allclose(com, md.subtree_com[0], atol=1e-9)
         # MuJoCo's free-joint linear velocity is world-aligned: v_pin = T v_mj.
         T = np.eye(pm.nv)
@@ -122,3 +123,25 @@ def test_locked_model_has_27_actuated_dofs():
     assert full.nu == 29
     with pytest.raises(g1.RobotModelError, match="unknown joints"):
         g1.actuated_joints(("waist_wobble_joint",))
+
+
+def test_collision_boxes_and_spheres_agree(models):
+    """The refined set's boxes (the hands' are turned on their link) and spheres sit at the
+    same world pose in Pinocchio's geometry model and in MuJoCo's collision geoms."""
+    from cwbp_gym.robot.collision_model import REFINED_SET, Capsule
+    from cwbp_gym.robot.pinocchio_model import build_collision_model
+
+    pm, mm = models
+    gm = build_collision_model(pm)
+    pd, gd, md = pm.createData(), gm.createData(), mujoco.MjData(mm)
+    for q in _random_configs(pm, 5, seed=1):
+        pin.updateGeometryPlacements(pm, pd, gm, gd, q)
+        md.qpos[:] = pin_to_mj_qpos(q)
+        mujoco.mj_forward(mm, md)
+        for prim in REFINED_SET.primitives:
+            if isinstance(prim, Capsule):  # MuJoCo's capsule frame differs by a turn about z
+                continue
+            oMg = gd.oMg[gm.getGeometryId(prim.name)]
+            geom = md.geom(f"col_{prim.name}")
+            np.testing.assert_allclose(oMg.translation, geom.xpos, atol=1e-9)
+            np.testing.assert_allclose(oMg.rotation, geom.xmat.reshape(3, 3), atol=1e-9)

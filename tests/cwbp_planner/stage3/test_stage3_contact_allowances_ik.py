@@ -1,5 +1,5 @@
-"""Contact allowances of collision pairs near contacts, distance Jacobians and the
-collision-aware IK of the Stage-3 reference."""
+"""Collision exemptions of contacts, distance Jacobians and the collision-aware IK of the
+Stage-3 reference."""
 
 from __future__ import annotations
 
@@ -13,11 +13,7 @@ from cwbp_gym.registry import load_testbed  # noqa: E402
 from cwbp_gym.robot import g1  # noqa: E402
 from cwbp_planner.stage3 import RobotContext, Stage3Phase, SurfaceContact  # noqa: E402
 from cwbp_planner.stage3.collision_residual import distances_and_jacobians  # noqa: E402
-from cwbp_planner.stage3.problem import (  # noqa: E402
-    CONTACT_TRANSITION,
-    contact_depth,
-    pair_allowances,
-)
+from cwbp_planner.stage3.problem import pair_allowances  # noqa: E402
 from cwbp_planner.stage3.reference import IKCollisions, IKTask, solve_ik  # noqa: E402
 from cwbp_planner.stage3.testbed import environment_obstacles  # noqa: E402
 
@@ -47,16 +43,10 @@ def _palm_on_left_jamb() -> SurfaceContact:
     )
 
 
-def test_contact_depth_is_how_far_the_primitive_reaches_past_its_frame() -> None:
-    # Palm sphere (r 0.078) centred 2 mm from the palm frame; sole frame on the foot box.
-    assert contact_depth("left_palm", "left_hand") == pytest.approx(0.078 - 0.002, abs=1e-9)
-    assert contact_depth("right_foot", "right_foot") == pytest.approx(0.0, abs=1e-9)
-    # Knee frame 3 cm above the shin capsule's core (r 0.074).
-    assert contact_depth("left_knee", "left_shin") == pytest.approx(0.074 - 0.03, abs=1e-9)
-    assert contact_depth("left_palm", "left_forearm") == 0.0  # not on the palm's link
-
-
-def test_allowances_exempt_contacts_and_bound_transitions(hole_ctx) -> None:
+def test_contacts_are_exempt_against_their_obstacle_only_while_held(hole_ctx) -> None:
+    """The hand box is exempt against the wall carrying its jamb during the palm's
+    contact phase only: a moment before or after it, it is constrained like every pair;
+    the forearm and the other wall never are exempt."""
     floor = SurfaceContact(frame="left_foot", position=np.zeros(3), rotation=np.eye(3), mu=0.8)
     palm = _palm_on_left_jamb()
     phases = (
@@ -66,17 +56,11 @@ def test_allowances_exempt_contacts_and_bound_transitions(hole_ctx) -> None:
     )
     names = {pid: (prim, obs) for pid, prim, obs in hole_ctx.env_pairs}
     hand = next(p for p, k in names.items() if k == ("left_hand", "wall_left"))
-    forearm = next(p for p, k in names.items() if k == ("left_forearm", "wall_left"))
-    other = next(p for p, k in names.items() if k == ("left_hand", "wall_right"))
 
-    assert pair_allowances(hole_ctx, phases, 1.0) == {}  # far from the contact
-    before = pair_allowances(hole_ctx, phases, 3.0 - 0.5 * CONTACT_TRANSITION)
-    assert before == {hand: pytest.approx(contact_depth("left_palm", "left_hand"))}
-    during = pair_allowances(hole_ctx, phases, 4.5)
-    assert during[hand] == np.inf and forearm not in during and other not in during
-    after = pair_allowances(hole_ctx, phases, 6.0 + 0.5 * CONTACT_TRANSITION)
-    assert set(after) == {hand}
-    assert pair_allowances(hole_ctx, phases, 6.0 + 1.5 * CONTACT_TRANSITION) == {}
+    for t in (1.0, 2.96, 6.04, 8.0):
+        assert pair_allowances(hole_ctx, phases, t) == {}, t
+    for t in (3.0, 4.5, 5.96):
+        assert pair_allowances(hole_ctx, phases, t) == {hand: np.inf}, t
 
 
 def test_distance_jacobians_match_finite_differences(hole_ctx) -> None:
@@ -130,7 +114,9 @@ def test_collision_aware_ik_keeps_the_arm_out_of_the_torso() -> None:
     q_free, _ = solve_ik(m, q0, task)
     q_safe, _ = solve_ik(m, q0, task, collisions=col)
     assert worst(q_free) < -0.03  # the case collides
-    assert worst(q_safe) > -0.005  # within 1 cm of the 5 mm bound (a penalty, not hard)
+    # Within 2 cm of the 5 mm bound (a penalty, not hard: the palm pulled 2 cm past the
+    # hand box face into the chest pushes the box ~1.2 cm in).
+    assert worst(q_safe) > -0.015
     pin.framesForwardKinematics(m, data, q_safe)
     for f, p in feet.items():
         assert np.linalg.norm(data.oMf[m.getFrameId(f)].translation - p) < 2e-3
@@ -166,8 +152,7 @@ def test_collision_bounds_follow_allowances_and_continuation_overrides(hole_ctx)
         item = model.differential.constraints.constraints.todict()["collisions"]
         return np.asarray(item.constraint.lb)
 
-    depth = contact_depth("left_palm", "left_hand")  # 0.2 s before the palm touches
-    np.testing.assert_allclose(bounds(), [cfg.collision_margin - depth, cfg.collision_margin])
-    np.testing.assert_allclose(
-        bounds(collision_lower={pairs[1]: -0.04}), [cfg.collision_margin - depth, -0.04]
-    )
+    # 0.2 s before the palm touches: the hand box is bound like the forearm.
+    margin = cfg.collision_margin
+    np.testing.assert_allclose(bounds(), [margin, margin])
+    np.testing.assert_allclose(bounds(collision_lower={pairs[1]: -0.04}), [margin, -0.04])

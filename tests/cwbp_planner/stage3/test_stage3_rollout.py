@@ -22,8 +22,9 @@ MAX_ITERATIONS = 40
 @pytest.fixture(scope="module")
 def gappy(ctx, flat):
     """The flat-ground problem, its knot times, shooting problem and a CSQP solver at the
-    first iterate whose only failure under the independent check is its dynamics defect
-    (2e-3 on main's formulation, after 10 iterations): the case the rollout is for."""
+    first iterate whose only failure under the independent check is its dynamics defect,
+    with CSQP's gaps within ``rollout_gap`` (7.7e-3 after 11 iterations): the case the
+    rollout is for."""
     problem = flat.problem(ctx)
     cfg = dataclasses.replace(flat.CFG, early_stop_every=0)
     ts = problem.knot_times(cfg.dt)
@@ -36,9 +37,11 @@ def gappy(ctx, flat):
         run_csqp(solver, xs, us, 1, PassStats(), cfg, early_stop=False)
         xs, us = solver.xs, solver.us
         report = check_plan(
-            ctx, problem, ts, np.asarray(xs), np.asarray(us), kd=cfg.contact_gains[1], dt=cfg.dt
+            ctx, problem, ts, np.asarray(xs), np.asarray(us), gains=cfg.contact_gains, dt=cfg.dt
         )
-        if report.reason.startswith("dynamics defect") and ";" not in report.reason:
+        gap = max(float(np.abs(f).max()) for f in solver.fs)  # what the stop test gates on
+        alone = report.reason.startswith("dynamics defect") and ";" not in report.reason
+        if alone and gap <= cfg.rollout_gap:
             return problem, cfg, ts, shooting, solver
     pytest.fail(f"no iterate failed on its defect alone in {MAX_ITERATIONS} iterations")
 
@@ -53,15 +56,15 @@ def test_rollout_has_no_gaps_and_stays_within_the_iterates_gaps(ctx, gappy):
     deviation from the iterate is of the order of the iterate's own defect, and CSQP's
     feedback gains and DDP's give the same trajectory."""
     problem, cfg, ts, shooting, solver = gappy
-    kd = cfg.contact_gains[1]
+    contact = cfg.contact_gains
     iterate = check_plan(
-        ctx, problem, ts, np.asarray(solver.xs), np.asarray(solver.us), kd=kd, dt=cfg.dt
+        ctx, problem, ts, np.asarray(solver.xs), np.asarray(solver.us), gains=contact, dt=cfg.dt
     )
-    assert DEFECT_TOL < iterate.dynamics_defect < 1e-2  # the case the rollout is for
+    assert DEFECT_TOL < iterate.dynamics_defect < cfg.rollout_gap  # the case the rollout is for
     xs, us = closed_loop_rollout(
         ctx, shooting.runningModels, shooting.x0, solver.xs, solver.us, solver.K
     )
-    report = check_plan(ctx, problem, ts, xs, us, kd=kd, dt=cfg.dt)
+    report = check_plan(ctx, problem, ts, xs, us, gains=contact, dt=cfg.dt)
     assert report.dynamics_defect < 1e-10
     assert report.feasible, report.reason
     assert deviation(ctx, xs, solver.xs) <= 2.0 * iterate.dynamics_defect
@@ -98,7 +101,7 @@ def test_stop_test_returns_the_rollout_the_check_accepts_and_none_without_rollou
         ts,
         np.asarray(plan.xs),
         np.asarray(plan.us),
-        kd=cfg.contact_gains[1],
+        gains=cfg.contact_gains,
         dt=cfg.dt,
     ).feasible
     never = dataclasses.replace(cfg, rollout_gap=0.0)
