@@ -4,7 +4,7 @@ per contact end effector, the largest distance [cm] of the frame from its surfac
 phases that hold it. A plan whose frame is far from its surface pushes on air or inside
 an obstacle, whatever its dynamics.
 
-    .venv/bin/python benchmarks/bench_contact_placement.py [DATASET]   (default cwbp-g1-v2)
+    .venv/bin/python benchmarks/bench_contact_placement.py [DATASET]   (default cwbp-g1-v3)
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ def placement(plan, model, data) -> dict[str, tuple[float, float]]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("dataset", nargs="?", default="cwbp-g1-v2")
+    ap.add_argument("dataset", nargs="?", default="cwbp-g1-v3")
     args = ap.parse_args()
     model = build_pinocchio_model()
     data = model.createData()

@@ -10,7 +10,7 @@ from cwbp_gym import cli
 def test_list(capsys) -> None:
     assert cli.main(["list"]) == 0
     out = capsys.readouterr().out
-    assert "G1ConfinedTrack-ObstructedHole-v0" in out and "cwbp-g1-v2" in out
+    assert "G1ConfinedTrack-ObstructedHole-v0" in out and "cwbp-g1-v3" in out
 
 
 def test_subcommands_are_declared() -> None:

@@ -112,7 +112,7 @@ def test_paper_ids_are_unchanged(user_registry: Path) -> None:
     ids = registry_env_ids()
     assert list(ids)[:3] == list(ENV_IDS) and ids[user.ENV_ID] == user.TESTBED
     for i, testbed in ENV_IDS.items():
-        assert gym.spec(i).kwargs == {"testbed": testbed, "dataset": "cwbp-g1-v2"}
+        assert gym.spec(i).kwargs == {"testbed": testbed, "dataset": "cwbp-g1-v3"}
 
 
 def _import_registers(registry: Path) -> str:
