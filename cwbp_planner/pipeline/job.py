@@ -44,6 +44,7 @@ def dynamics_defect(plan: Plan, meta: DatasetMeta) -> float:
     from cwbp_gym.registry import load_sequence, load_testbed
     from cwbp_gym.robot.pinocchio_model import build_pinocchio_model
     from cwbp_planner.stage3.feasibility import contact_dynamics
+    from cwbp_planner.stage3.problem import SurfaceContact
     from cwbp_planner.stage3.testbed import stage3_phases
 
     if plan.tau is None or len(plan.t) < 2:
@@ -57,10 +58,15 @@ def dynamics_defect(plan: Plan, meta: DatasetMeta) -> float:
         tb = load_testbed(seq.testbed)
         shift = np.r_[np.asarray(plan.initial_base_xy) - np.asarray(tb.start.base_xy), 0.0]
         held = [p.contacts for p in stage3_phases(tb, seq, shift)]
-    else:  # no position gain: only which frames hold a contact matters
+    else:  # no position gain: only which frames hold a contact matters, not where
         ees = meta.layout.end_effectors
         held = [
-            tuple(_Held(ee) for j, ee in enumerate(ees) if row[j]) for row in plan.active_contacts
+            tuple(
+                SurfaceContact(frame=ee, position=np.zeros(3), rotation=np.eye(3), mu=0.0)
+                for j, ee in enumerate(ees)
+                if row[j]
+            )
+            for row in plan.active_contacts
         ]
     worst = 0.0
     for k in range(len(plan.t) - 1):
@@ -72,10 +78,3 @@ def dynamics_defect(plan: Plan, meta: DatasetMeta) -> float:
         err = np.concatenate([pin.difference(model, q_next, plan.q[k + 1]), plan.v[k + 1] - v_next])
         worst = max(worst, float(np.abs(err).max()))
     return worst
-
-
-class _Held:
-    """A held contact without a target (the dynamics need none without a position gain)."""
-
-    def __init__(self, frame: str):
-        self.frame, self.position, self.rotation = frame, np.zeros(3), np.eye(3)

@@ -27,7 +27,7 @@ from cwbp_planner.stage3.csqp import (
     solution,
 )
 from cwbp_planner.stage3.feasibility import check_plan
-from cwbp_planner.stage3.problem import RobotContext, Stage3Problem, pair_allowances
+from cwbp_planner.stage3.problem import RobotContext, Stage3Problem, exempt_pairs
 from cwbp_planner.stage3.rollout import closed_loop_rollout
 from cwbp_planner.stage3.tolerances import DEFECT_TOL, PENETRATION_TOL
 
@@ -51,10 +51,10 @@ def active_collision_pairs(
     """Per knot, the pair ids whose distance is below ``collision_activation``."""
     candidates = collision_candidates(ctx, cfg)
     nq = ctx.model.nq
-    active, allows = [], [pair_allowances(ctx, problem.phases, t) for t in ts]
-    for x, allow in zip(xs, allows, strict=True):
-        ids = [p for p in candidates if allow.get(p, 0.0) < np.inf]
-        d = pair_distances(ctx, x[:nq], ids) + np.array([allow.get(p, 0.0) for p in ids])
+    active, exempt = [], [exempt_pairs(ctx, problem.phases, t) for t in ts]
+    for x, skip in zip(xs, exempt, strict=True):
+        ids = [p for p in candidates if p not in skip]
+        d = pair_distances(ctx, x[:nq], ids)
         active.append([p for p, di in zip(ids, d, strict=True) if di < cfg.collision_activation])
     w = cfg.collision_window
     if w > 0:  # dilate in time; exempt pairs stay out of contact knots
@@ -62,9 +62,9 @@ def active_collision_pairs(
             sorted(
                 p
                 for p in {p for a in active[max(0, k - w) : k + w + 1] for p in a}
-                if allow.get(p, 0.0) < np.inf
+                if p not in skip
             )
-            for k, allow in enumerate(allows)
+            for k, skip in enumerate(exempt)
         ]
     return active
 
@@ -79,20 +79,14 @@ def deepest(rows: DistanceRows) -> float:
     return max((b - d for row in rows for d, b in row.values()), default=0.0)
 
 
-def effective_distances(ctx, cfg, problem, ts, xs, active) -> DistanceRows:
+def effective_distances(ctx, cfg, xs, active) -> DistanceRows:
     """Per knot, {pair: (distance, bound)} [m] of the active pairs: where each starts and
-    the bound it must reach (the margin less its contact allowance)."""
+    the bound it must reach (the margin)."""
     nq = ctx.model.nq
     out = []
-    for t, x, ids in zip(ts, xs, active, strict=True):
-        allow = pair_allowances(ctx, problem.phases, t)
+    for x, ids in zip(xs, active, strict=True):
         d = pair_distances(ctx, x[:nq], list(ids)) if ids else []
-        out.append(
-            {
-                p: (float(di), cfg.collision_margin - allow.get(p, 0.0))
-                for p, di in zip(ids, d, strict=True)
-            }
-        )
+        out.append({p: (float(di), cfg.collision_margin) for p, di in zip(ids, d, strict=True)})
     return out
 
 
@@ -101,7 +95,7 @@ def pairs_near(ctx, cfg, problem, ts, xs, active) -> tuple[list[list[int]], Dist
     of trajectory ``xs``, and their `effective_distances` rows along ``xs``."""
     xs = np.asarray(xs)
     union = union_pairs(active, active_collision_pairs(ctx, cfg, problem, ts, xs))
-    return union, effective_distances(ctx, cfg, problem, ts, xs, union)
+    return union, effective_distances(ctx, cfg, xs, union)
 
 
 def feasible_test(ctx: RobotContext, cfg: Stage3Config, problem, ts) -> StopTest | None:
@@ -148,7 +142,7 @@ def collision_pass(ctx, cfg, cfg2, problem, ts, xs, us, active, rounds: int, sta
     solution; ``stats`` sums the rounds. Each round's problem and solver are dropped
     before the next is built (a 375-knot problem with its solver holds ~1 GB)."""
     stop = feasible_test(ctx, cfg, problem, ts)
-    start = effective_distances(ctx, cfg, problem, ts, np.asarray(xs), active) if rounds > 1 else []
+    start = effective_distances(ctx, cfg, np.asarray(xs), active) if rounds > 1 else []
     for r in range(1, rounds + 1):
         lower = None
         if r < rounds:
@@ -192,7 +186,7 @@ def active_set_round(ctx, cfg, cfg2, problem, ts, start, st, xs, active, rounds,
     xs2, us2 = collision_pass(ctx, cfg, cfg2, problem, ts, start[0], start[1], union, rounds, st2)
     # CSQP's norms sum over knots; the depths are per pair: compare the deepest pair of
     # the union in both plans, and keep the gaps bounded.
-    new_rows = effective_distances(ctx, cfg, problem, ts, np.asarray(xs2), union)
+    new_rows = effective_distances(ctx, cfg, np.asarray(xs2), union)
     bounded = st2.gap_norm <= max(cfg.active_set_gap_ratio * st.gap_norm, cfg.pass2_retry_gap)
     if st2.stopped_feasible or (deepest(new_rows) < deepest(kept_rows) and bounded):
         st.rejected = True

@@ -105,7 +105,7 @@ def polish_stage3(
         # penetration less the margin; the polish is for gaps and limits, not clearance.
         lower = [
             {p: min(b, max(d, b - PENETRATION_TOL)) for p, (d, b) in row.items()}
-            for row in effective_distances(ctx, cfg, problem, ts, result.xs, active)
+            for row in effective_distances(ctx, cfg, result.xs, active)
         ]
     cfgp = dataclasses.replace(
         pass2_config(cfg),

@@ -244,7 +244,7 @@ def knot_model(
 ) -> crocoddyl.IntegratedActionModelEuler:
     """The action model of the knot at time ``t`` [s] (``collision_pairs``: geometry pair
     ids constrained at this knot, hard: signed distance ≥ lower bound; ``collision_lower``
-    overrides a pair's lower bound [m], the margin less its contact allowance;
+    overrides a pair's lower bound [m] (default: the margin);
     ``limit_barrier``: every constraint also as a quadratic-barrier cost of weight
     ``w_limit_barrier``, for solvers that ignore constraints)."""
     state, nu, m = ctx.state, ctx.actuation.nu, ctx.model
@@ -343,10 +343,9 @@ def _add_tracking(ctx, cfg, problem, t, k_phase, costs, terminal: bool) -> None:
 
 
 def _collision_constraint(ctx, cfg, problem, t, pairs, lower_override):
-    """Signed distance ≥ bound [m] for each pair id: the margin less the pair's contact
-    allowance at ``t``, unless ``lower_override`` gives the pair's bound."""
-    allow = pair_allowances(ctx, problem.phases, t)
-    lower = np.array([cfg.collision_margin - allow.get(p, 0.0) for p in pairs])
+    """Signed distance ≥ bound [m] for each pair id: the margin, unless ``lower_override``
+    gives the pair's bound."""
+    lower = np.full(len(pairs), cfg.collision_margin)
     if lower_override:
         lower = np.array([lower_override.get(p, b) for p, b in zip(pairs, lower, strict=True)])
     residual = ResidualModelCollisionDistances(ctx.state, ctx.actuation.nu, ctx.geometry, pairs)
@@ -355,9 +354,9 @@ def _collision_constraint(ctx, cfg, problem, t, pairs, lower_override):
     )
 
 
-def pair_allowances(ctx: RobotContext, phases: Sequence[Stage3Phase], t: float) -> dict[int, float]:
-    """Environment pairs exempt from collision constraints at time ``t`` [s]: pair id ->
-    ``inf``. A contact frame's primitives are exempt against the obstacle carrying its
+def exempt_pairs(ctx: RobotContext, phases: Sequence[Stage3Phase], t: float) -> set[int]:
+    """Environment pair ids exempt from collision constraints at time ``t`` [s]. A contact
+    frame's primitives are exempt against the obstacle carrying its
     surface during the phases that hold the contact, and only then (the hand box and the
     sole box are flush with the surface there; their orientation is held to it by the
     contact model or a cost). Every other pair keeps the full constraint."""
@@ -367,4 +366,4 @@ def pair_allowances(ctx: RobotContext, phases: Sequence[Stage3Phase], t: float) 
         if c.obstacle
         for prim in contact_primitives(c.frame)
     }
-    return {pid: np.inf for pid, prim, obs in ctx.env_pairs if (prim, obs) in exempt}
+    return {pid for pid, prim, obs in ctx.env_pairs if (prim, obs) in exempt}

@@ -17,7 +17,7 @@ from cwbp_planner.stage3.problem import (
     RobotContext,
     Stage3Phase,
     SurfaceContact,
-    pair_allowances,
+    exempt_pairs,
 )
 from cwbp_planner.stage3.reference import IKCollisions
 
@@ -59,13 +59,13 @@ def stage3_phases(
 
 def ik_collisions(ctx: RobotContext, cfg: Stage3Config, phases) -> Callable[[float], IKCollisions]:
     """The collision pairs of the IK reference at time ``t`` [s]: Stage 3's self and
-    environment pairs with their bounds (margin less the contact allowances)."""
+    environment pairs but those exempt at ``t``, bound by the margin."""
     candidates = collision_candidates(ctx, cfg)
 
     def at(t: float) -> IKCollisions:
-        allow = pair_allowances(ctx, phases, t)
-        ids = tuple(p for p in candidates if allow.get(p, 0.0) < np.inf)
-        lower = np.array([cfg.collision_margin - allow.get(p, 0.0) for p in ids])
+        skip = exempt_pairs(ctx, phases, t)
+        ids = tuple(p for p in candidates if p not in skip)
+        lower = np.full(len(ids), cfg.collision_margin)
         return IKCollisions(geometry=ctx.geometry, pair_ids=ids, lower=lower)
 
     return at

@@ -13,7 +13,7 @@ from cwbp_gym.registry import load_testbed  # noqa: E402
 from cwbp_gym.robot import g1  # noqa: E402
 from cwbp_planner.stage3 import RobotContext, Stage3Phase, SurfaceContact  # noqa: E402
 from cwbp_planner.stage3.collision_residual import distances_and_jacobians  # noqa: E402
-from cwbp_planner.stage3.problem import pair_allowances  # noqa: E402
+from cwbp_planner.stage3.problem import exempt_pairs  # noqa: E402
 from cwbp_planner.stage3.reference import IKCollisions, IKTask, solve_ik  # noqa: E402
 from cwbp_planner.stage3.testbed import environment_obstacles  # noqa: E402
 
@@ -58,9 +58,9 @@ def test_contacts_are_exempt_against_their_obstacle_only_while_held(hole_ctx) ->
     hand = next(p for p, k in names.items() if k == ("left_hand", "wall_left"))
 
     for t in (1.0, 2.96, 6.04, 8.0):
-        assert pair_allowances(hole_ctx, phases, t) == {}, t
+        assert exempt_pairs(hole_ctx, phases, t) == set(), t
     for t in (3.0, 4.5, 5.96):
-        assert pair_allowances(hole_ctx, phases, t) == {hand: np.inf}, t
+        assert exempt_pairs(hole_ctx, phases, t) == {hand}, t
 
 
 def test_distance_jacobians_match_finite_differences(hole_ctx) -> None:
@@ -122,7 +122,7 @@ def test_collision_aware_ik_keeps_the_arm_out_of_the_torso() -> None:
         assert np.linalg.norm(data.oMf[m.getFrameId(f)].translation - p) < 2e-3
 
 
-def test_collision_bounds_follow_allowances_and_continuation_overrides(hole_ctx) -> None:
+def test_collision_bounds_are_the_margin_unless_overridden(hole_ctx) -> None:
     from cwbp_planner.stage3 import Stage3Config, Stage3Problem
     from cwbp_planner.stage3.problem import knot_model
 
