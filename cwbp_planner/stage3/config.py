@@ -33,6 +33,14 @@ class Stage3Config:
     #: and before it: the hand box is then flush with the surface (a tilt of 10° pushes
     #: the box's heel or fingertips 1.2 cm into it, half the penetration tolerance).
     w_palm_orientation: float = 1e2
+    #: A held palm's tilt bound [rad] (hard, every knot that holds it, both passes): the
+    #: tilt components of ``log3(R_ref^T R)`` each within ±this. The hand box's palm face
+    #: is 14.3 × 10.7 cm, so at the bound on both axes its far edge is 0.75 cm into the
+    #: surface (7.17 + 5.37 cm times sin 0.06): with the palm point on the surface, the
+    #: hand stays within the 1 cm a MuJoCo hand may reach into a wall. With the cost
+    #: alone (``w_palm_orientation``) a palm tipped 17° at a foot's touchdown and its box
+    #: went 2.1 cm into the jamb (obstructed_left_step, cwbp-g1-v3).
+    palm_tilt_max: float = 0.06
     #: State regularisation to the IK reference, w_xReg: keeps posture near the seed.
     w_xreg: float = 1.0
     w_xreg_terminal: float = 1e2

@@ -9,7 +9,8 @@ report:
   the point's classical acceleration), Euler-integrated — solved here from the KKT system
   ``[M Jᵀ; J 0] [a; −λ] = [S τ − b; −J̇v − k_p e − k_d J v]``;
 * every held contact frame within ``CONTACT_TOL`` of its surface's plane and within
-  ``SLIP_TOL`` of its scheduled target along the surface;
+  ``SLIP_TOL`` of its scheduled target along the surface; a held palm's hand box no
+  deeper than ``HAND_DEPTH_TOL`` in any obstacle;
 * joint position, velocity and torque limits (violation ≤ ``LIMIT_TOL``);
 * contact forces inside their cones: true Coulomb cones ``‖f_t‖ ≤ μ f_n``, unilateral
   ``f_n ≥ 0`` and, for feet, the centre of pressure inside the sole rectangle (violation
@@ -29,11 +30,17 @@ import pinocchio as pin
 
 from cwbp_gym.robot import g1
 from cwbp_planner.stage3.collision_residual import pair_distances
-from cwbp_planner.stage3.problem import FOOT_HALF_SIZE, RobotContext, Stage3Problem
+from cwbp_planner.stage3.problem import (
+    FOOT_HALF_SIZE,
+    RobotContext,
+    Stage3Problem,
+    contact_primitives,
+)
 from cwbp_planner.stage3.tolerances import (
     CONE_TOL,
     CONTACT_TOL,
     DEFECT_TOL,
+    HAND_DEPTH_TOL,
     LIMIT_TOL,
     PENETRATION_TOL,
     SLIP_TOL,
@@ -43,10 +50,12 @@ __all__ = [
     "CONE_TOL",
     "CONTACT_TOL",
     "DEFECT_TOL",
+    "HAND_DEPTH_TOL",
     "LIMIT_TOL",
     "PENETRATION_TOL",
     "SLIP_TOL",
     "check_plan",
+    "criteria",
 ]
 
 
@@ -62,6 +71,7 @@ class FeasibilityReport:
     cone_violation: float
     contact_offset: float = 0.0  # [m] largest distance of a held contact frame off its surface
     contact_slip: float = 0.0  # [m] largest distance along its surface from its target
+    hand_depth: float = 0.0  # [m] deepest a held palm's hand box reaches into an obstacle
     #: Per knot (N + 1,): smallest signed distance [m] and smallest joint-limit margin [rad].
     min_distance: np.ndarray = field(default_factory=lambda: np.zeros(0))
     joint_margin: np.ndarray = field(default_factory=lambda: np.zeros(0))
@@ -184,28 +194,11 @@ def check_plan(
         for k in range(len(t)):
             min_d[k] = pair_distances(ctx, xs[k, :nq], all_pairs).min()
     penetration = float(max(0.0, -min_d.min()))
+    hand_depth = _held_hand_depth(ctx, problem, t, xs)
 
-    checks = [
-        (defect <= DEFECT_TOL, f"dynamics defect {defect:.2e} > {DEFECT_TOL:g}"),
-        (pos_violation <= LIMIT_TOL, f"joint position limit violated by {pos_violation:.2e} rad"),
-        (vel_violation <= LIMIT_TOL, f"joint velocity limit violated by {vel_violation:.2e} rad/s"),
-        (tau_violation <= LIMIT_TOL, f"torque limit violated by {tau_violation:.2e} N m"),
-        (cone <= CONE_TOL, f"contact force outside its cone by {cone:.2e}"),
-        (penetration <= PENETRATION_TOL, f"penetration {penetration * 100:.1f} cm > 2.5 cm"),
-        (
-            off_plane <= CONTACT_TOL,
-            f"a held contact {off_plane * 100:.1f} cm off its surface > {CONTACT_TOL * 100:g} cm",
-        ),
-        (
-            slip <= SLIP_TOL,
-            f"a held contact {slip * 100:.1f} cm along its surface from its target"
-            f" > {SLIP_TOL * 100:g} cm",
-        ),
-    ]
-    failed = [msg for ok, msg in checks if not ok]
-    return FeasibilityReport(
-        feasible=not failed,
-        reason="; ".join(failed) if failed else "feasible",
+    report = FeasibilityReport(
+        feasible=False,
+        reason="",
         dynamics_defect=defect,
         max_penetration=penetration,
         joint_position_violation=pos_violation,
@@ -214,7 +207,74 @@ def check_plan(
         cone_violation=cone,
         contact_offset=off_plane,
         contact_slip=slip,
+        hand_depth=hand_depth,
         min_distance=min_d,
         joint_margin=margin,
         forces=forces,
     )
+    failed = [msg for value, tol, msg in criteria(report) if not value <= tol]
+    report.feasible = not failed
+    report.reason = "; ".join(failed) if failed else "feasible"
+    return report
+
+
+def criteria(report: FeasibilityReport) -> list[tuple[float, float, str]]:
+    """The check's acceptance table: ``(measured value, tolerance, reason if above)`` for
+    every criterion of a plan's report (the plan is feasible when every value ≤ its
+    tolerance)."""
+    r = report
+    return [
+        (
+            r.dynamics_defect,
+            DEFECT_TOL,
+            f"dynamics defect {r.dynamics_defect:.2e} > {DEFECT_TOL:g}",
+        ),
+        (
+            r.joint_position_violation,
+            LIMIT_TOL,
+            f"joint position limit violated by {r.joint_position_violation:.2e} rad",
+        ),
+        (
+            r.joint_velocity_violation,
+            LIMIT_TOL,
+            f"joint velocity limit violated by {r.joint_velocity_violation:.2e} rad/s",
+        ),
+        (r.torque_violation, LIMIT_TOL, f"torque limit violated by {r.torque_violation:.2e} N m"),
+        (r.cone_violation, CONE_TOL, f"contact force outside its cone by {r.cone_violation:.2e}"),
+        (
+            r.max_penetration,
+            PENETRATION_TOL,
+            f"penetration {r.max_penetration * 100:.1f} cm > {PENETRATION_TOL * 100:g} cm",
+        ),
+        (
+            r.contact_offset,
+            CONTACT_TOL,
+            f"a held contact {r.contact_offset * 100:.1f} cm off its surface"
+            f" > {CONTACT_TOL * 100:g} cm",
+        ),
+        (
+            r.contact_slip,
+            SLIP_TOL,
+            f"a held contact {r.contact_slip * 100:.1f} cm along its surface from its target"
+            f" > {SLIP_TOL * 100:g} cm",
+        ),
+        (
+            r.hand_depth,
+            HAND_DEPTH_TOL,
+            f"a held palm's hand {r.hand_depth * 100:.1f} cm inside an obstacle"
+            f" > {HAND_DEPTH_TOL * 100:g} cm",
+        ),
+    ]
+
+
+def _held_hand_depth(ctx: RobotContext, problem: Stage3Problem, t: np.ndarray, xs) -> float:
+    """Deepest [m, ≥ 0] any held palm's primitives reach into any obstacle, over the knots
+    that hold the palm."""
+    nq, worst = ctx.model.nq, 0.0
+    hands = {f: contact_primitives(f) for f in g1.PALM_FRAMES}
+    for k in range(len(t)):
+        held = [c.frame for c in problem.phases[problem.phase_at(t[k])].contacts]
+        pairs = [pid for pid, prim, _ in ctx.env_pairs for f in held if prim in hands.get(f, ())]
+        if pairs:
+            worst = max(worst, -float(pair_distances(ctx, xs[k, :nq], pairs).min()))
+    return worst

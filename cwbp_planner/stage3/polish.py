@@ -29,15 +29,10 @@ from cwbp_planner.stage3.csqp import (
     pass2_config,
     run_csqp,
 )
-from cwbp_planner.stage3.feasibility import FeasibilityReport, check_plan
+from cwbp_planner.stage3.feasibility import FeasibilityReport, check_plan, criteria
 from cwbp_planner.stage3.problem import RobotContext, Stage3Problem
 from cwbp_planner.stage3.tolerances import (
-    CONE_TOL,
-    CONTACT_TOL,
-    DEFECT_TOL,
-    LIMIT_TOL,
     PENETRATION_TOL,
-    SLIP_TOL,
 )
 
 
@@ -55,16 +50,7 @@ def violation(report: FeasibilityReport) -> float:
     feasible, above 1 otherwise)."""
     if report.feasible:
         return 0.0
-    return max(
-        report.dynamics_defect / DEFECT_TOL,
-        max(report.joint_position_violation, report.joint_velocity_violation) / LIMIT_TOL,
-        report.torque_violation / LIMIT_TOL,
-        report.cone_violation / CONE_TOL,
-        report.max_penetration / PENETRATION_TOL,
-        report.contact_offset / CONTACT_TOL,
-        report.contact_slip / SLIP_TOL,
-        1.0 + 1e-9,
-    )
+    return max(1.0 + 1e-9, *(value / tol for value, tol, _ in criteria(report)))
 
 
 def wants_polish(report: FeasibilityReport, cfg: Stage3Config) -> bool:

@@ -171,6 +171,8 @@ def _add_contacts(ctx, cfg, phase, contacts, costs, constraints) -> None:
             )
             cone = crocoddyl.FrictionCone(rot, c.mu, cfg.friction_facets, True)
             residual = crocoddyl.ResidualModelContactFrictionCone(state, fid, cone, nu)
+            if c.frame in g1.PALM_FRAMES and cfg.palm_tilt_max > 0:
+                constraints.addConstraint(f"{c.frame}_tilt", _palm_tilt(ctx, cfg, fid, rot))
         contacts.addContact(c.frame, model)
         if cfg.friction == "hard":
             constraints.addConstraint(
@@ -186,6 +188,17 @@ def _add_contacts(ctx, cfg, phase, contacts, costs, constraints) -> None:
                 crocoddyl.CostModelResidual(state, barrier, residual),
                 cfg.w_friction_barrier,
             )
+
+
+def _palm_tilt(ctx, cfg, fid: int, rotation: np.ndarray) -> crocoddyl.ConstraintModelResidual:
+    """A held palm flush with its surface: the tilt components (x, y) of
+    ``log3(R_ref^T R)`` within ±``palm_tilt_max`` [rad]; the turn about the normal is free
+    (a palm pivots on a wall)."""
+    residual = crocoddyl.ResidualModelFrameRotation(ctx.state, fid, rotation, ctx.actuation.nu)
+    a = cfg.palm_tilt_max
+    return crocoddyl.ConstraintModelResidual(
+        ctx.state, residual, np.array([-a, -a, -np.inf]), np.array([a, a, np.inf])
+    )
 
 
 def _add_landings(ctx, cfg, problem: Stage3Problem, t: float, constraints) -> None:

@@ -14,3 +14,7 @@ CONTACT_TOL = 0.01
 #: that slid held palms 1.1-1.2 cm along their jambs for one knot (hole_step_over,
 #: obstructed_left_step); the force then acts within 2 cm of where it was planned.
 SLIP_TOL = 0.02
+#: [m] a held palm's hand box inside any obstacle, at every knot that holds the palm: a
+#: real hand pressed on a wall at the planned point reaches no deeper (its rubber palm
+#: gives ~1 cm), and the env's MuJoCo hand geom, the same box, can be where the plan is.
+HAND_DEPTH_TOL = 0.01
