@@ -181,6 +181,14 @@ class Stage3Config:
     #: merit's, and Table I's 41/50 was planned with the filter: it ships. The polish
     #: always uses the merit.
     line_search: Literal["merit", "filter"] = "filter"
+    #: A pass 1 under the filter whose cost climbs above this multiple of its first
+    #: iterate's has run away: it is stopped there and solved again from its start under
+    #: the merit line search (0 = never). With the contacts held on their targets
+    #: (``contact_gains``), hole_step_on's pass 1 under the filter took full steps that
+    #: raised cost and gaps together (cost 5.5e5 → 6.7e6 at iteration 1, 6e8 at 40, gaps
+    #: 6.6e3 → 5e4), and both trials planned so diverged (defect 1.8e4 and 4.9e3); under
+    #: the merit the same pass 1 closed to gaps 2.2 and constraints 0.33 in 32 iterations.
+    pass1_divergence: float = 10.0
     #: Early stop (pass 1 and the last pass-2 round): every ``early_stop_every`` SQP
     #: iterations, stop when gaps and constraint violation (CSQP's norms) are below
     #: ``early_stop_gap`` and the cost moved by less than ``early_stop_cost_rtol``

@@ -36,6 +36,7 @@ class PassStats:
     collision_constraints: int = 0
     stopped_feasible: bool = False  # ended by the independent feasibility check
     rolled_out: bool = False  # its plan is the closed-loop rollout of an iterate (no gaps)
+    diverged: bool = False  # ended when its cost ran away (``diverge_ratio``)
 
 
 @dataclass
@@ -97,6 +98,24 @@ class _StopCallback(mim_solvers.CallbackAbstract):
                 solver.max_solve_time = 1e-12
 
 
+class _DivergenceCallback(mim_solvers.CallbackAbstract):
+    """Ends the solve once the cost exceeds ``ratio`` times the first iterate's (the
+    filter line search can accept full steps that raise cost and gaps together, and then
+    does not come back)."""
+
+    def __init__(self, ratio: float):
+        mim_solvers.CallbackAbstract.__init__(self)
+        self.ratio, self.first, self.diverged = ratio, None, False
+
+    def __call__(self, solver, *args) -> None:
+        cost = float(solver.cost)
+        if self.first is None:
+            self.first = cost
+        elif not np.isfinite(cost) or cost > self.ratio * max(self.first, 1e-12):
+            self.diverged = True
+            solver.max_solve_time = 1e-12
+
+
 def run_csqp(
     solver,
     xs,
@@ -106,6 +125,7 @@ def run_csqp(
     cfg: Stage3Config,
     early_stop: bool = True,
     stop: StopTest | None = None,
+    diverge_ratio: float = 0.0,
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """``max_iter`` CSQP iterations from ``(xs, us)`` within ``cfg.max_solve_time`` [s];
     with ``early_stop`` and ``cfg.early_stop_every`` > 0, in chunks of that many, stopping
@@ -114,13 +134,19 @@ def run_csqp(
     rarely fires on these problems: converged plans spent 30 of their 60 iterations on
     1e-5 cost changes); with ``stop``, also every ``cfg.feasibility_check_every``
     iterations (a solver callback) and once on the last iterate, stopping when it returns
-    a plan. Fills ``stats`` and returns the solution (copies): the plan the stop test
-    accepted, else the solver's last iterate."""
+    a plan; with ``diverge_ratio`` > 0, it ends (``stats.diverged``) once the cost exceeds
+    that multiple of the first iterate's. Fills ``stats`` and returns the solution
+    (copies): the plan the stop test accepted, else the solver's last iterate."""
     chunk = cfg.early_stop_every if early_stop else 0
-    callback = None
+    callback, callbacks = None, []
     if stop is not None and cfg.feasibility_check_every > 0:
         callback = _StopCallback(stop, cfg.feasibility_check_every)
-        solver.setCallbacks([callback])
+        callbacks.append(callback)
+    divergence = _DivergenceCallback(diverge_ratio) if diverge_ratio > 0 else None
+    if divergence is not None:
+        callbacks.append(divergence)
+    if callbacks:
+        solver.setCallbacks(callbacks)
     t0 = time.perf_counter()
     done, previous, converged = 0, None, False
     while done < max_iter:
@@ -132,7 +158,7 @@ def run_csqp(
         solver.max_solve_time = left
         converged = bool(solver.solve(list(xs), list(us), n, False))
         done += int(solver.iter)
-        if callback is not None and callback.fired:
+        if (callback is not None and callback.fired) or (divergence and divergence.diverged):
             break
         if converged or chunk <= 0:
             break
@@ -152,6 +178,7 @@ def run_csqp(
         plan = stop(solver)  # the last iterate, unless the callback has just tested it
     if plan is not None:
         stats.stopped_feasible, stats.rolled_out = True, plan.rollout
+    stats.diverged = bool(divergence and divergence.diverged)
     stats.converged = converged
     stats.solve_time = time.perf_counter() - t0
     stats.iterations = done

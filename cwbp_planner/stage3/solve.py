@@ -11,6 +11,8 @@ new solver from pass 1.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from cwbp_planner.stage3.collision_pass import active_collision_pairs, feasible_test, solve_pass2
@@ -74,11 +76,24 @@ def solve_stage3(
                 stats.collision_constraints = sum(len(a) for a in near)
                 constrained = build_shooting_problem(ctx, cfg, problem, ts, near)
                 stop = feasible_test(ctx, cfg, problem, ts)
+            start = xs, us
+            ratio = cfg.pass1_divergence if cfg.line_search == "filter" else 0.0
             solver = make_solver(constrained, cfg)
-            xs, us = run_csqp(solver, xs, us, cfg.max_iter_pass1, stats, cfg, stop=stop)
-            solver = constrained = None  # its data (~0.5 GB on a 15 s plan) is not needed again
+            xs, us = run_csqp(
+                solver, xs, us, cfg.max_iter_pass1, stats, cfg, stop=stop, diverge_ratio=ratio
+            )
             stats.iterations += before[0]
             stats.solve_time += before[1]
+            if stats.diverged:
+                # The filter ran away (cost and gaps up together): pass 1 again from
+                # where it started, under the merit line search.
+                stats.rejected = True
+                passes["pass1_filter"] = passes.pop("pass1")
+                stats = passes.setdefault("pass1", PassStats())
+                merit = dataclasses.replace(cfg, line_search="merit")
+                solver = make_solver(constrained, merit)
+                xs, us = run_csqp(solver, *start, cfg.max_iter_pass1, stats, merit, stop=stop)
+            solver = constrained = None  # its data (~0.5 GB on a 15 s plan) is not needed again
 
     done = "pass1" in passes and passes["pass1"].stopped_feasible
     if (cfg.self_collision or cfg.environment_collision) and not done:

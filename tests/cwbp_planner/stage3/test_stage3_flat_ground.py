@@ -232,3 +232,19 @@ def test_pass_one_with_collisions_keeps_the_reference_pairs_and_may_end_the_plan
     assert report.feasible, report.reason
     assert report.max_penetration <= PENETRATION_TOL
     assert pass1.stopped_feasible and set(result.passes) == {"pass1"}
+
+
+def test_a_runaway_filter_pass1_is_solved_again_under_the_merit_line_search(ctx, flat):
+    """Pass 1 under the filter that trips the divergence test (here at once: a ratio far
+    below 1) is kept as ``pass1_filter``, rejected and flagged, and pass 1 is solved again
+    from the same start under the merit line search: that plan passes the check."""
+    problem = flat.problem(ctx)
+    cfg = dataclasses.replace(flat.CFG, line_search="filter", pass1_divergence=1e-9)
+    result = solve_stage3(problem, cfg, ctx)
+    runaway, kept = result.passes["pass1_filter"], result.passes["pass1"]
+    assert runaway.diverged and runaway.rejected and runaway.iterations == 2
+    assert not kept.diverged and not kept.rejected and kept.iterations > 2
+    report = check_plan(
+        ctx, problem, result.t, result.xs, result.us, gains=cfg.contact_gains, dt=cfg.dt
+    )
+    assert report.feasible, report.reason

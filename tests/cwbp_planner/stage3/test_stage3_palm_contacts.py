@@ -114,3 +114,74 @@ def test_hand_inside_a_wall_after_its_release_is_infeasible():
     released = ts >= 1.0 - 1e-9  # 0.5 s after the release
     assert report.min_distance[released].max() <= -depth + 1e-9
     assert report.max_penetration >= depth
+
+
+def _tilted(rotation: np.ndarray, angle: float) -> np.ndarray:
+    """``rotation`` turned by ``angle`` [rad] about its own x axis."""
+    return rotation @ pin.rpy.rpyToMatrix(angle, 0.0, 0.0)
+
+
+@pytest.mark.parametrize("tilt_deg", [0.0, 15.0])
+def test_a_tilted_held_palm_is_bounded_in_the_ocp_and_infeasible_in_the_check(tilt_deg):
+    """A held palm turned ``tilt_deg`` about its surface's x axis (IK with the tilted
+    normal, the contact point kept): the knot's tilt constraint reads that angle and
+    bounds each of its rows at ``palm_tilt_max``; the check measures the hand box's depth in
+    the jamb (the deepest corner of its palm face, 2.2 cm) and rejects it above 1 cm, and
+    a flush palm's box at ~0."""
+    from cwbp_planner.stage3 import Stage3Phase, Stage3Problem
+    from cwbp_planner.stage3.feasibility import HAND_DEPTH_TOL, check_plan
+    from cwbp_planner.stage3.problem import knot_model
+
+    seq = load_sequence("hole_step_over")
+    tb = load_testbed(seq.testbed)
+    ctx = RobotContext.build(environment_obstacles(tb))
+    phases = stage3_phases(tb, seq, np.zeros(3))
+    i = next(i for i, p in enumerate(phases) if any(c.frame == "left_palm" for c in p.contacts))
+    palm = next(c for c in phases[i].contacts if c.frame == "left_palm")
+    q0, _ = start_pose(tb, np.asarray(tb.start.base_xy, float))
+    angle = np.radians(tilt_deg)
+    held = {c.frame: (c.position, c.rotation) for c in phases[i].contacts}
+    held["left_palm"] = (palm.position, _tilted(palm.rotation, angle))
+    q, _ = boundary_posture(ctx.model, q0, BoundaryContacts(held=held), {})
+    x = np.concatenate([q, np.zeros(ctx.model.nv)])
+
+    cfg = Stage3Config()
+    problem = Stage3Problem(
+        phases=(Stage3Phase(duration=0.2, contacts=phases[i].contacts),),
+        x0=x,
+        frame_reference=lambda t: {},
+        state_reference=lambda t: x,
+        tracked_frames=(),
+    )
+    knot = knot_model(ctx, cfg, problem, 0.1)
+    data = knot.createData()
+    knot.calc(data, x, np.zeros(ctx.actuation.nu))
+    tilt = knot.differential.constraints.constraints["left_palm_tilt"].constraint
+    r = data.differential.constraints.constraints["left_palm_tilt"].residual.r
+    # The palm is free to turn about the normal (here by ~70°), which mixes the tilt
+    # into both rows and scales it by φ/(2 sin(φ/2)) ≥ 1: the bound is conservative.
+    measured = np.hypot(r[0], r[1])
+    assert angle - np.radians(0.5) <= measured <= 1.15 * angle + np.radians(0.5), np.degrees(r)
+    np.testing.assert_allclose(tilt.ub[:2], cfg.palm_tilt_max)
+    np.testing.assert_allclose(tilt.lb[:2], -cfg.palm_tilt_max)
+
+    ts = problem.knot_times(cfg.dt)
+    xs, us = np.stack([x] * len(ts)), np.zeros((len(ts) - 1, ctx.actuation.nu))
+    report = check_plan(ctx, problem, ts, xs, us, gains=cfg.contact_gains, dt=cfg.dt)
+    # The deepest corner of the box's palm face (the palm frame is its centre, with the
+    # box's axes) below the surface plane through the contact point.
+    from cwbp_gym.robot.collision_model import _LEFT_HAND
+
+    pdata = ctx.model.createData()
+    pin.framesForwardKinematics(ctx.model, pdata, q)
+    placed = pdata.oMf[ctx.model.getFrameId("left_palm")]
+    hx, hy, _ = _LEFT_HAND.half
+    corners = [placed.act(np.array([sx * hx, sy * hy, 0.0])) for sx in (-1, 1) for sy in (-1, 1)]
+    n = palm.rotation[:, 2]  # the surface normal, out of the wall (the box lies along +z)
+    expected = max(0.0, max(float((palm.position - c) @ n) for c in corners))
+    assert report.hand_depth == pytest.approx(expected, abs=2e-3)
+    assert (expected > 0.01) == (tilt_deg > 0)
+    if expected > HAND_DEPTH_TOL:
+        assert "held palm's hand" in report.reason
+    else:
+        assert "held palm's hand" not in report.reason

@@ -109,3 +109,35 @@ def test_feasibility_stop_tests_the_last_iterate_and_keeps_the_plan_it_returns()
     xs, us = run_csqp(solver, [0.0], [0.0], 12, stats, cfg, stop=last_only)
     assert checks == [5, 10, 12] and stats.stopped_feasible and stats.rolled_out
     assert [float(x) for x in xs] == plan.xs and [float(u) for u in us] == plan.us
+
+
+class RunawaySolver(FakeSolver):
+    """A solver whose cost is multiplied by ``growth`` at every iteration."""
+
+    def __init__(self, growth: float):
+        super().__init__([100])
+        self.growth = growth
+
+    def solve(self, xs, us, n, is_feasible):
+        self.calls += 1
+        self.iter = 0
+        for _ in range(n):
+            self.iter += 1
+            self.cost *= self.growth
+            for cb in self.callbacks:
+                cb(self)
+            if self.max_solve_time < 1e-9:
+                break
+        return False
+
+
+def test_a_pass_whose_cost_runs_away_ends_as_diverged():
+    """With ``diverge_ratio`` 10, a cost doubling every iteration ends the solve at the
+    first iterate above 10x the first one (iteration 5: 2^4 = 16 > 10), flagged
+    ``diverged``; a cost that falls runs its budget; without the ratio nothing stops."""
+    cfg = dataclasses.replace(CFG, early_stop_every=0)
+    for growth, ratio, iterations, diverged in ((2.0, 10.0, 5, True), (0.5, 10.0, 30, False),
+                                                (2.0, 0.0, 30, False)):  # fmt: skip
+        solver, stats = RunawaySolver(growth), PassStats()
+        run_csqp(solver, [0.0], [0.0], 30, stats, cfg, diverge_ratio=ratio)
+        assert (stats.iterations, stats.diverged) == (iterations, diverged), growth
