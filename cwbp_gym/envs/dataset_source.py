@@ -17,8 +17,9 @@ from cwbp_gym.robot import g1
 __all__ = ["DEFAULT_DATASET", "env_dataset"]
 
 _HOW_TO = (
-    "Build one with `cwbp-planner build-dataset --out datasets/cwbp-g1-v3.h5` (needs the "
-    "`planner` extra) and pass it: gymnasium.make(env_id, dataset='datasets/cwbp-g1-v3.h5'); "
+    f"Build one with `cwbp-planner build-dataset --out datasets/{DEFAULT_DATASET}.h5` (needs "
+    "the `planner` extra) and pass it: "
+    f"gymnasium.make(env_id, dataset='datasets/{DEFAULT_DATASET}.h5'); "
     "for development, `python -m cwbp_gym.envs.devdata --out dev.h5` writes a small dataset "
     "of standing plans."
 )

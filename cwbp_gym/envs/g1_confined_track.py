@@ -22,7 +22,7 @@ class G1ConfinedTrackEnv(G1TrackBase):
     testbed (the paper's `Hole`, `ObstructedHole`, `TiltedStairs`, or any testbed of the
     registry) with a residual policy on top of the plan's joint trajectory: the training
     environment of Gonzalez & Sentis §IV-E. Plans come
-    from a `cwbp_gym.dataset` file (default: the shipped ``cwbp-g1-v3``); the scene is the
+    from a `cwbp_gym.dataset` file (default: the shipped ``DEFAULT_DATASET``); the scene is the
     testbed of `cwbp_gym.registry` built by `cwbp_gym.scenes` around the MuJoCo G1 of
     `cwbp_gym.robot`. Physics runs at 200 Hz, the policy at 50 Hz (`SimConfig`).
 
@@ -79,7 +79,7 @@ class G1ConfinedTrackEnv(G1TrackBase):
     render_mode=None, width=640, height=480)``, with ``id`` ``G1ConfinedTrack-<Testbed>-v0``
     for any testbed of the registry (``$CWBP_REGISTRY`` included), or
     ``G1ConfinedTrack-v0`` and ``testbed=NAME``: ``dataset`` a path, registry name or
-    `Dataset` (None: ``cwbp-g1-v3``); ``sequence`` restricts the plans to one contact
+    `Dataset` (None: ``DEFAULT_DATASET``); ``sequence`` restricts the plans to one contact
     sequence; ``config`` a `TrackConfig` or nested overrides
     (``{"reward": {"ee_weight": 3.0}}``); ``dr=False`` turns off all of Table I
     (observation noise, pseudo-inertia scaling, friction, base and hand pushes, spawn);

@@ -5,12 +5,13 @@ from __future__ import annotations
 import pytest
 
 from cwbp_gym import cli
+from cwbp_gym.envs.registration import DEFAULT_DATASET
 
 
 def test_list(capsys) -> None:
     assert cli.main(["list"]) == 0
     out = capsys.readouterr().out
-    assert "G1ConfinedTrack-ObstructedHole-v0" in out and "cwbp-g1-v3" in out
+    assert "G1ConfinedTrack-ObstructedHole-v0" in out and DEFAULT_DATASET in out
 
 
 def test_subcommands_are_declared() -> None:

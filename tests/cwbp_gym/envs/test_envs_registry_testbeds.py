@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from cwbp_gym.envs.registration import (
+    DEFAULT_DATASET,
     ENV_IDS,
     TESTBED_ARG_ID,
     env_id,
@@ -112,7 +113,7 @@ def test_paper_ids_are_unchanged(user_registry: Path) -> None:
     ids = registry_env_ids()
     assert list(ids)[:3] == list(ENV_IDS) and ids[user.ENV_ID] == user.TESTBED
     for i, testbed in ENV_IDS.items():
-        assert gym.spec(i).kwargs == {"testbed": testbed, "dataset": "cwbp-g1-v3"}
+        assert gym.spec(i).kwargs == {"testbed": testbed, "dataset": DEFAULT_DATASET}
 
 
 def _import_registers(registry: Path) -> str:
