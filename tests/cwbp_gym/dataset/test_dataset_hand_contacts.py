@@ -21,8 +21,9 @@ DEPTH_TOL = 0.01  # [m]
 
 @pytest.mark.xfail(
     strict=True,
-    reason="issue 29 open: cwbp-g1-v3's hand boxes reach 0.9-2.1 cm into the walls at palm "
-    "contacts (the palm's orientation is a cost; the box is exempt against its wall while held)",
+    reason="issue 29 open: the default cwbp-g1-v3 was planned before the palm-tilt bound and "
+    "its hand boxes reach 1.2-2.1 cm into the walls; plans with the bound reach 0.67-1.54 cm, "
+    "but too few are feasible to replace it (docs/benchmark/palm_contacts.md)",
 )
 def test_planned_palm_contacts_keep_the_mujoco_hands_out_of_the_obstacles():
     plans = load_dataset(DEFAULT_DATASET).plans
