@@ -188,13 +188,25 @@ def check_plan(
     tau_violation = float(max(0.0, (np.abs(us) - ctx.effort).max())) if len(us) else 0.0
     margin = np.minimum(qj - lo, hi - qj).min(axis=1)
 
+    # One distance query per knot serves the penetration and the held hands' depth.
     min_d = np.full(len(t), np.inf)
     all_pairs = ctx.self_pairs + [pid for pid, _, _ in ctx.env_pairs]
+    hands = {f: contact_primitives(f) for f in g1.PALM_FRAMES}
+    hand_depth = 0.0
     if all_pairs:
+        column = {pid: i for i, pid in enumerate(all_pairs)}
         for k in range(len(t)):
-            min_d[k] = pair_distances(ctx, xs[k, :nq], all_pairs).min()
+            d = pair_distances(ctx, xs[k, :nq], all_pairs)
+            min_d[k] = d.min()
+            held = [c.frame for c in problem.phases[problem.phase_at(t[k])].contacts]
+            rows = [
+                column[pid]
+                for pid, prim, _ in ctx.env_pairs
+                if any(prim in hands.get(f, ()) for f in held)
+            ]
+            if rows:
+                hand_depth = max(hand_depth, -float(d[rows].min()))
     penetration = float(max(0.0, -min_d.min()))
-    hand_depth = _held_hand_depth(ctx, problem, t, xs)
 
     report = FeasibilityReport(
         feasible=False,
@@ -265,16 +277,3 @@ def criteria(report: FeasibilityReport) -> list[tuple[float, float, str]]:
             f" > {HAND_DEPTH_TOL * 100:g} cm",
         ),
     ]
-
-
-def _held_hand_depth(ctx: RobotContext, problem: Stage3Problem, t: np.ndarray, xs) -> float:
-    """Deepest [m, ≥ 0] any held palm's primitives reach into any obstacle, over the knots
-    that hold the palm."""
-    nq, worst = ctx.model.nq, 0.0
-    hands = {f: contact_primitives(f) for f in g1.PALM_FRAMES}
-    for k in range(len(t)):
-        held = [c.frame for c in problem.phases[problem.phase_at(t[k])].contacts]
-        pairs = [pid for pid, prim, _ in ctx.env_pairs for f in held if prim in hands.get(f, ())]
-        if pairs:
-            worst = max(worst, -float(pair_distances(ctx, xs[k, :nq], pairs).min()))
-    return worst

@@ -31,9 +31,7 @@ from cwbp_planner.stage3.csqp import (
 )
 from cwbp_planner.stage3.feasibility import FeasibilityReport, check_plan, criteria
 from cwbp_planner.stage3.problem import RobotContext, Stage3Problem
-from cwbp_planner.stage3.tolerances import (
-    PENETRATION_TOL,
-)
+from cwbp_planner.stage3.tolerances import PENETRATION_TOL
 
 
 def check_result(

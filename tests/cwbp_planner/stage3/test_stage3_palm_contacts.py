@@ -68,9 +68,9 @@ def test_ik_puts_the_hand_box_flush_on_its_surface(contexts, sequence, index):
         assert tilt < 2.0, f"{c.frame}: palm normal {tilt:.1f} deg off the surface's"
 
 
-def test_hand_inside_a_wall_after_its_release_is_infeasible():
-    """A plan whose hand box is 5 cm inside the wall 0.5 s after the palm lets go of the
-    jamb fails the check with the penetration as its reason, measured at those knots."""
+def _left_palm_on_its_jamb():
+    """hole_step_over's robot context, Stage-3 phases, the index of the first phase that
+    holds the left palm, that contact, and the start posture."""
     seq = load_sequence("hole_step_over")
     tb = load_testbed(seq.testbed)
     ctx = RobotContext.build(environment_obstacles(tb))
@@ -78,6 +78,13 @@ def test_hand_inside_a_wall_after_its_release_is_infeasible():
     i = next(i for i, p in enumerate(phases) if any(c.frame == "left_palm" for c in p.contacts))
     palm = next(c for c in phases[i].contacts if c.frame == "left_palm")
     q0, _ = start_pose(tb, np.asarray(tb.start.base_xy, float))
+    return ctx, phases, i, palm, q0
+
+
+def test_hand_inside_a_wall_after_its_release_is_infeasible():
+    """A plan whose hand box is 5 cm inside the wall 0.5 s after the palm lets go of the
+    jamb fails the check with the penetration as its reason, measured at those knots."""
+    ctx, phases, i, palm, q0 = _left_palm_on_its_jamb()
     # The palm target 5 cm inside the wall along the jamb's normal.
     deep = dataclasses.replace(palm, position=palm.position - 0.05 * palm.rotation[:, 2])
     held = {c.frame: (c.position, c.rotation) for c in phases[i].contacts if c is not palm}
@@ -132,13 +139,7 @@ def test_a_tilted_held_palm_is_bounded_in_the_ocp_and_infeasible_in_the_check(ti
     from cwbp_planner.stage3.feasibility import HAND_DEPTH_TOL, check_plan
     from cwbp_planner.stage3.problem import knot_model
 
-    seq = load_sequence("hole_step_over")
-    tb = load_testbed(seq.testbed)
-    ctx = RobotContext.build(environment_obstacles(tb))
-    phases = stage3_phases(tb, seq, np.zeros(3))
-    i = next(i for i, p in enumerate(phases) if any(c.frame == "left_palm" for c in p.contacts))
-    palm = next(c for c in phases[i].contacts if c.frame == "left_palm")
-    q0, _ = start_pose(tb, np.asarray(tb.start.base_xy, float))
+    ctx, phases, i, palm, q0 = _left_palm_on_its_jamb()
     angle = np.radians(tilt_deg)
     held = {c.frame: (c.position, c.rotation) for c in phases[i].contacts}
     held["left_palm"] = (palm.position, _tilted(palm.rotation, angle))
