@@ -83,11 +83,19 @@ def test_collision_residual_jacobian_matches_finite_differences(ctx):
         np.testing.assert_allclose(jac, fd, atol=1e-6)
 
 
-def test_pass_two_reduces_penetration_of_pass_one(ctx, flat):
-    # Right palm guide into the torso, and a reference that follows it there.
+@pytest.fixture(scope="module")
+def colliding(ctx, flat):
+    """The right palm's guide into the torso, a reference that follows it there, and its
+    pass 1 alone (hard cones, no collision constraints): (problem, config, result), one
+    solve shared by the pass-2 tests."""
     problem = flat.problem(ctx, palm_shift=0.11, ik_collisions=False)
-    cfg1 = dataclasses.replace(flat.CFG, friction="hard")
-    pass1 = solve_stage3(problem, cfg1, ctx)
+    cfg = dataclasses.replace(flat.CFG, friction="hard")
+    return problem, cfg, solve_stage3(problem, cfg, ctx)
+
+
+@pytest.mark.slow
+def test_pass_two_reduces_penetration_of_pass_one(ctx, colliding):
+    problem, cfg1, pass1 = colliding
     before = check_plan(
         ctx, problem, pass1.t, pass1.xs, pass1.us, gains=cfg1.contact_gains, dt=cfg1.dt
     )
@@ -137,16 +145,15 @@ def test_one_pair_collision_residual_fills_its_jacobian(ctx):
     np.testing.assert_allclose(rows[0][0], rows[1][0], atol=1e-12)
 
 
-def test_active_set_round_adds_the_pairs_pass_two_missed(ctx, flat):
+def test_active_set_round_adds_the_pairs_pass_two_missed(ctx, colliding):
     """A pass 2 that left a colliding pair unconstrained (here: none constrained, the
     palm in the torso) is solved again from pass 1 with the pairs near its plan."""
     from cwbp_planner.stage3.collision_pass import active_collision_pairs, active_set_round
     from cwbp_planner.stage3.csqp import PassStats, pass2_config
 
-    problem = flat.problem(ctx, palm_shift=0.11, ik_collisions=False)
-    cfg = dataclasses.replace(flat.CFG, friction="hard", self_collision=True, max_iter_pass2=40)
+    problem, cfg1, pass1 = colliding
+    cfg = dataclasses.replace(cfg1, self_collision=True, max_iter_pass2=40)
     cfg2 = pass2_config(cfg)
-    pass1 = solve_stage3(problem, dataclasses.replace(cfg, self_collision=False), ctx)
     before = check_plan(
         ctx, problem, pass1.t, pass1.xs, pass1.us, gains=cfg.contact_gains, dt=cfg.dt
     )
@@ -171,18 +178,17 @@ def test_active_set_round_adds_the_pairs_pass_two_missed(ctx, flat):
     assert again is None
 
 
-def test_pass_one_replaces_a_gappy_pass_two_only_when_it_collides(ctx, flat):
+def test_pass_one_replaces_a_gappy_pass_two_only_when_it_collides(ctx, flat, colliding):
     """A pass 2 left far from consistent falls back to pass 1 unless it is collision-free
     (the polish closes gaps, not penetrations); a consistent one is always kept."""
     from cwbp_planner.stage3.collision_pass import falls_back_to_pass1
     from cwbp_planner.stage3.csqp import PassStats
 
-    cfg = dataclasses.replace(flat.CFG, friction="hard", self_collision=True)
-    colliding = flat.problem(ctx, palm_shift=0.11, ik_collisions=False)
+    into_torso, off, into_torso_pass1 = colliding
+    cfg = dataclasses.replace(off, self_collision=True)
     free = flat.problem(ctx)
-    off = dataclasses.replace(cfg, self_collision=False)
-    for problem, collides in ((colliding, True), (free, False)):
-        plan = solve_stage3(problem, off, ctx)
+    for problem, collides in ((into_torso, True), (free, False)):
+        plan = into_torso_pass1 if collides else solve_stage3(problem, off, ctx)
         depth = check_plan(
             ctx, problem, plan.t, plan.xs, plan.us, gains=cfg.contact_gains, dt=cfg.dt
         ).max_penetration
