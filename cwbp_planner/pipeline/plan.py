@@ -110,6 +110,7 @@ def stage3_problem(ctx, s3: Stage3Config, q0, phases, guide, obstacles) -> Stage
         smooth=s3.reference_smooth,
         refine_rounds=s3.reference_refine_rounds,
         com_weight_braced=s3.ik_com_weight_braced,
+        nominal_weight=s3.ik_nominal_weight,
     )
     return Stage3Problem(
         phases=phases,

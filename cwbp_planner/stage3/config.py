@@ -124,6 +124,12 @@ class Stage3Config:
     reference_smooth: bool = False
     reference_refine_rounds: int = 0
     ik_com_weight_braced: float = 10.0
+    #: Pull of the reference IK's joints towards the standing posture [1/rad²], below
+    #: the guides' 1/m² (a 10 cm guide error weighs as 1 rad): the IK, warm-started key
+    #: to key, otherwise drifts along the redundancy (hole_step_on: a hip yaw at its
+    #: -2.76 rad limit, the pelvis tilted 88°, and pass 1 ending with gaps 1e3 instead
+    #: of 2e-4).
+    ik_nominal_weight: float = 0.01
     self_collision: bool = True
     environment_collision: bool = True
     #: Rows of the joint-limit constraint: "state" — joint position and velocity limits

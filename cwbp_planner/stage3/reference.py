@@ -2,14 +2,17 @@
 targets gives nominal joint configurations, interpolated into the IK reference states.
 
 Key postures sit at the phase *boundaries*: the posture at boundary i holds the frames in
-contact in both phase i-1 and phase i on their targets (feet also at their surface
-orientation), places the free frames at their guide positions, and puts the centre of
-mass over the feet that support both phases (quasi-static balance at lift-off). Within
+contact in phase i-1 or phase i on their targets (feet also at their surface
+orientation: the lifting frame has not left, the landing one has arrived), places the
+free frames at their guide positions, and puts the centre of mass over the feet that
+support both phases (quasi-static balance at lift-off). Within
 phase i the reference moves from boundary i to boundary i+1 through key postures at
 interior times about ``sample_spacing`` apart (at least the midpoint), each solved from
 the previous one (with only the midpoint of a 3 s phase the interpolation cut the swing
 foot's corner through the sill the guide steps over), on a C¹ cubic Hermite curve on the
-configuration manifold that comes to rest at every phase boundary.
+configuration manifold that comes to rest at every phase boundary. Every posture of the
+curve is then moved onto its phase's contacts (`contact_projected`), and every IK draws
+the joints weakly towards the standing posture.
 """
 
 from __future__ import annotations
@@ -36,6 +39,11 @@ class IKTask:
     com_xy: np.ndarray | None = None  # (2,) [m]
     com_weight: float = 10.0
     rotation_weight: float = 100.0  # [1/rad²]
+    #: Joint positions (nq - 7,) [rad] the posture is drawn towards with
+    #: ``nominal_weight`` [1/rad²] (None: no pull): the least-squares IK otherwise keeps
+    #: whatever redundant posture its warm start drifted into.
+    nominal: np.ndarray | None = None
+    nominal_weight: float = 0.0
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -78,7 +86,8 @@ def solve_ik(
     tol: float = 1e-6,
     collisions: IKCollisions | None = None,
 ) -> tuple[np.ndarray, float]:
-    """Damped least-squares IK within joint limits. Returns ``(q (nq,), residual norm)``.
+    """Damped least-squares IK within joint limits. Returns ``(q (nq,), residual norm)``
+    (the task's rows but the pull towards ``task.nominal``).
 
     Each iteration solves ``min Σ w_i ‖J_i dq + e_i‖² + posture_weight ‖dq_joints‖²
     + damping ‖dq‖²`` and clamps joints to their limits; with ``collisions``, the pairs
@@ -127,6 +136,12 @@ def solve_ik(
             w = np.sqrt(task.rotation_weight)
             rows.append(-w * pin.skew(z) @ jac)
             errs.append(w * (z - np.asarray(n)))
+        pull = 0.0  # the nominal rows' squared error, left out of the returned residual
+        if task.nominal is not None and task.nominal_weight > 0:
+            w = np.sqrt(task.nominal_weight)
+            rows.append(np.hstack([np.zeros((model.nv - 6, 6)), w * np.eye(model.nv - 6)]))
+            errs.append(w * (q[7:] - np.asarray(task.nominal)))
+            pull = float(errs[-1] @ errs[-1])
         if task.com_xy is not None:
             com = pin.centerOfMass(model, data, q)
             jcom = pin.jacobianCenterOfMass(model, data, q)
@@ -140,7 +155,7 @@ def solve_ik(
         dq = _bounded_step(jac, err, q[7:] - lo[7:], hi[7:] - q[7:], damping, posture_weight)
         q = pin.integrate(model, q, dq)
         q[7:] = np.clip(q[7:], lo[7:], hi[7:])
-    return q, err_norm
+    return q, float(np.sqrt(max(err_norm**2 - pull, 0.0)))
 
 
 def _bounded_step(
@@ -179,10 +194,16 @@ class BoundaryContacts:
     """Frames held at a phase boundary: {frame: (position (3,), rotation (3, 3))}."""
 
     held: Mapping[str, tuple[np.ndarray, np.ndarray]]
+    #: The held feet the CoM goes over (None: every held foot).
+    support: tuple[str, ...] | None = None
 
     def support_xy(self) -> np.ndarray | None:
-        """Centroid (2,) [m] of the held feet (None when no foot is held)."""
-        feet = [p for f, (p, _) in self.held.items() if f in g1.FOOT_FRAMES]
+        """Centroid (2,) [m] of the supporting feet (None when no foot supports)."""
+        feet = [
+            p
+            for f, (p, _) in self.held.items()
+            if f in g1.FOOT_FRAMES and (self.support is None or f in self.support)
+        ]
         return np.mean(feet, axis=0)[:2] if feet else None
 
 
@@ -197,6 +218,7 @@ def boundary_posture(
     held_weight: float = 1e4,
     com_weight: float = 10.0,
     com_weight_braced: float = 1.0,
+    nominal_weight: float = 0.0,
     collisions: IKCollisions | None = None,
 ) -> tuple[np.ndarray, float]:
     """IK posture at a phase boundary: held frames on target (feet at their surface's
@@ -205,7 +227,8 @@ def boundary_posture(
     collision bounds (``IKCollisions.weight``) over CoM (``com_weight``;
     ``com_weight_braced`` while a palm or knee is held too: over a single foot the CoM
     term pulled the held contacts of the tilted stairs 10-12 cm off target, IK residual
-    9.8 vs 0.2) over the guides."""
+    9.8 vs 0.2) over the guides, and the joints drawn towards the standing posture with
+    ``nominal_weight`` [1/rad²]."""
     positions, weights, rotations, normals = {}, {}, {}, {}
     for f, p in guide.items():
         positions[f] = np.asarray(p)
@@ -226,6 +249,8 @@ def boundary_posture(
             com_weight if all(f in g1.FOOT_FRAMES for f in contacts.held) else com_weight_braced
         ),
         rotation_weight=held_weight,
+        nominal=g1.standing_joint_positions(),
+        nominal_weight=nominal_weight,
     )
     return solve_ik(model, q_init, task, collisions=collisions)
 
@@ -276,6 +301,63 @@ def interpolated_reference(
     return reference
 
 
+def contact_projected(
+    model,
+    reference: Callable[[float], np.ndarray],
+    phases,
+    *,
+    interpolation_weight: float = 1.0,
+    iterations: int = 20,
+    tolerance: float = 1e-3,
+) -> Callable[[float], np.ndarray]:
+    """``reference`` with each posture moved onto the contacts of its phase: between two
+    keys that hold a contact, an interpolation that also turns the base moves the
+    contact off its target (11 cm for a foot of hole_step_on). The IK holds the phase's
+    contacts (feet at their surface's orientation, palms' normals along theirs) and
+    draws the joints towards the interpolated ones (``interpolation_weight`` [1/rad²]);
+    the base is free. A posture whose contacts are all within ``tolerance`` [m] is kept
+    as interpolated. Velocities stay the interpolation's. Postures are cached by time."""
+    from cwbp_planner.stage3.problem import phase_index
+
+    cache: dict[float, np.ndarray] = {}
+    nq, data = model.nq, model.createData()
+
+    def projected(t: float) -> np.ndarray:
+        key = round(float(t), 9)
+        if key not in cache:
+            x = np.array(reference(t), dtype=float)
+            phase = phases[phase_index(phases, t)]
+            held = {
+                c.frame: (np.asarray(c.position), np.asarray(c.rotation)) for c in phase.contacts
+            }
+            positions = {f: p for f, (p, _) in held.items()}
+            pin.framesForwardKinematics(model, data, x[:nq])
+            off = max(
+                (
+                    np.linalg.norm(data.oMf[model.getFrameId(f)].translation - p)
+                    for f, p in positions.items()
+                ),
+                default=0.0,
+            )
+            if off <= tolerance:
+                cache[key] = x
+                return x.copy()
+            task = IKTask(
+                positions=positions,
+                position_weights={f: 1e4 for f in held},
+                rotations={f: r for f, (_, r) in held.items() if f in g1.FOOT_FRAMES},
+                normals={f: r[:, 2] for f, (_, r) in held.items() if f in g1.PALM_FRAMES},
+                rotation_weight=1e4,
+                nominal=x[7:nq].copy(),
+                nominal_weight=interpolation_weight,
+            )
+            x[:nq], _ = solve_ik(model, x[:nq], task, iterations=iterations)
+            cache[key] = x
+        return cache[key].copy()
+
+    return projected
+
+
 def schedule_reference(
     model,
     q0: np.ndarray,
@@ -288,9 +370,10 @@ def schedule_reference(
     refine_rounds: int = 3,
     refine_tolerance: float = 0.01,
     com_weight_braced: float = 1.0,
+    nominal_weight: float = 0.0,
 ) -> tuple[Callable[[float], np.ndarray], list[np.ndarray], float]:
-    """IK reference of a contact schedule: key postures at every phase boundary (frames in
-    contact on both sides held, CoM over the shared feet) and at interior times of each
+    """IK reference of a contact schedule: key postures at every phase boundary (the
+    contacts of both sides held, CoM over the shared feet) and at interior times of each
     phase about ``sample_spacing`` [s] apart (the phase's contacts held, CoM over its feet).
 
     ``phases``: sequence of `Stage3Phase`; ``collisions(t)``: the pairs to keep apart in
@@ -318,25 +401,29 @@ def schedule_reference(
                 guide(t),
                 collisions=collisions(t) if collisions else None,
                 com_weight_braced=com_weight_braced,
+                nominal_weight=nominal_weight,
             )
             times.append(t), postures.append(q), rest.append(False)
             worst = max(worst, err)
         end = start + phase.duration
+        # At the boundary every contact of both phases is on its target (the lifting
+        # frame has not left, the landing one has arrived); the CoM over the feet of both.
+        held, support = dict(held_now), None
         if i + 1 < len(phases):
-            nxt = {c.frame for c in phases[i + 1].contacts}
-            held = {f: v for f, v in held_now.items() if f in nxt}
-        else:
-            held = held_now
-        g = dict(guide(end))
-        for f, (p, _) in held_now.items():
-            g.setdefault(f, p)
+            nxt = {
+                c.frame: (np.asarray(c.position), np.asarray(c.rotation))
+                for c in phases[i + 1].contacts
+            }
+            support = tuple(f for f in nxt if f in held_now)
+            held.update(nxt)
         q, err = boundary_posture(
             model,
             postures[-1],
-            BoundaryContacts(held=held),
-            g,
+            BoundaryContacts(held=held, support=support),
+            guide(end),
             collisions=collisions(end) if collisions else None,
             com_weight_braced=com_weight_braced,
+            nominal_weight=nominal_weight,
         )
         times.append(end), postures.append(q), rest.append(True)
         worst = max(worst, err)
@@ -346,7 +433,15 @@ def schedule_reference(
             model, np.asarray(times), postures, rest=rest, smooth=smooth
         )
         added = _refine_keys(
-            model, phases, guide, collisions, reference, times, refine_tolerance, com_weight_braced
+            model,
+            phases,
+            guide,
+            collisions,
+            reference,
+            times,
+            refine_tolerance,
+            com_weight_braced,
+            nominal_weight,
         )
         if not added:
             break
@@ -355,7 +450,7 @@ def schedule_reference(
             times.insert(i, t), postures.insert(i, q), rest.insert(i, False)
             worst = max(worst, err)
     reference = interpolated_reference(model, np.asarray(times), postures, rest=rest, smooth=smooth)
-    return reference, postures, worst
+    return contact_projected(model, reference, phases), postures, worst
 
 
 def _clearance(model, data, col: IKCollisions, q: np.ndarray) -> float:
@@ -367,7 +462,9 @@ def _clearance(model, data, col: IKCollisions, q: np.ndarray) -> float:
     return float(np.min(signed_distances(model, data, col.geometry, q, col.pair_ids) - col.lower))
 
 
-def _refine_keys(model, phases, guide, collisions, reference, times, tolerance, com_braced):
+def _refine_keys(
+    model, phases, guide, collisions, reference, times, tolerance, com_braced, nominal_weight
+):
     """New key postures ``[(t, q, IK residual)]`` at the worst interior time of each
     segment whose interpolation violates a collision bound by more than ``tolerance``."""
     from cwbp_planner.stage3.problem import phase_index
@@ -389,6 +486,7 @@ def _refine_keys(model, phases, guide, collisions, reference, times, tolerance, 
             guide(t),
             collisions=collisions(t),
             com_weight_braced=com_braced,
+            nominal_weight=nominal_weight,
         )
         added.append((t, q, err))
     return added
