@@ -1,0 +1,86 @@
+"""Quality of the Stage-3 IK reference (the seed and x_reg target of every CSQP pass): per
+registry sequence, from the testbed's nominal start, at every knot, the largest distance
+[cm] of a contact frame from its target while its phase holds it, the largest joint
+deviation [rad] from the standing posture, the largest pelvis tilt [deg] from upright,
+the largest distance [cm] of a tracked free frame from its guide, and the time [s] to
+build the problem and evaluate the reference at every knot.
+
+    .venv/bin/python benchmarks/bench_ik_reference.py [--nominal-weight W] [SEQUENCE ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+
+import numpy as np
+import pinocchio as pin
+
+from cwbp_gym.registry import list_sequences, load_sequence, load_testbed
+from cwbp_gym.robot import g1
+from cwbp_planner.guides.schedule import start_pose
+from cwbp_planner.pipeline.baselines import build_guide
+from cwbp_planner.pipeline.config import PipelineConfig
+from cwbp_planner.pipeline.plan import stage3_problem
+from cwbp_planner.stage3 import RobotContext, Stage3Config
+from cwbp_planner.stage3.problem import phase_index
+from cwbp_planner.stage3.testbed import environment_obstacles, stage3_phases
+
+
+def reference_quality(sequence: str, s3: Stage3Config) -> dict[str, float]:
+    seq = load_sequence(sequence)
+    tb = load_testbed(seq.testbed)
+    xy = np.asarray(tb.start.base_xy, float)
+    guide = build_guide(tb, seq, xy, PipelineConfig(stage3=s3))
+    q0, _ = start_pose(tb, xy)
+    phases = stage3_phases(tb, seq, np.zeros(3))
+    obstacles = environment_obstacles(tb)
+    ctx = RobotContext.build(obstacles)
+    start = time.perf_counter()
+    problem = stage3_problem(ctx, s3, q0, phases, guide, obstacles)
+    m, data = ctx.model, ctx.model.createData()
+    standing = g1.standing_joint_positions()
+    out = dict(contact=0.0, joint=0.0, tilt=0.0, guide=0.0)
+    for t in problem.knot_times(s3.dt):
+        q = np.asarray(problem.state_reference(t))[: m.nq]
+        pin.framesForwardKinematics(m, data, q)
+        held = phases[phase_index(phases, t)].contacts
+        for c in held:
+            off = np.linalg.norm(data.oMf[m.getFrameId(c.frame)].translation - c.position)
+            out["contact"] = max(out["contact"], off)
+        out["joint"] = max(out["joint"], float(np.abs(q[7:] - standing).max()))
+        up = pin.Quaternion(q[3:7]).toRotationMatrix()[2, 2]
+        out["tilt"] = max(out["tilt"], float(np.degrees(np.arccos(np.clip(up, -1, 1)))))
+        refs, in_contact = problem.frame_reference(t), {c.frame for c in held}
+        for f in problem.tracked_frames:
+            if f not in in_contact:
+                err = np.linalg.norm(data.oMf[m.getFrameId(f)].translation - np.asarray(refs[f]))
+                out["guide"] = max(out["guide"], float(err))
+    out["time"] = time.perf_counter() - start
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("sequences", nargs="*", help="registry sequences (default: all)")
+    parser.add_argument("--nominal-weight", type=float, default=Stage3Config().ik_nominal_weight)
+    args = parser.parse_args()
+    s3 = dataclasses.replace(Stage3Config(), ik_nominal_weight=args.nominal_weight)
+    print(f"ik_nominal_weight = {args.nominal_weight:g} /rad^2\n")
+    print(
+        "| sequence | contact off [cm] | joint from standing [rad] | pelvis tilt [deg] "
+        "| guide error [cm] | time [s] |"
+    )
+    print("|---|---|---|---|---|---|")
+    for name in args.sequences or list_sequences():
+        r = reference_quality(name, s3)
+        print(
+            f"| {name} | {100 * r['contact']:.1f} | {r['joint']:.2f} | {r['tilt']:.0f} "
+            f"| {100 * r['guide']:.1f} | {r['time']:.1f} |",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main()
