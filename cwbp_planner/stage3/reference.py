@@ -301,6 +301,11 @@ def interpolated_reference(
     return reference
 
 
+def held_targets(contacts) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """{frame: (target position (3,), surface rotation (3, 3))} of `SurfaceContact` ``contacts``."""
+    return {c.frame: (np.asarray(c.position), np.asarray(c.rotation)) for c in contacts}
+
+
 def contact_projected(
     model,
     reference: Callable[[float], np.ndarray],
@@ -327,9 +332,7 @@ def contact_projected(
         if key not in cache:
             x = np.array(reference(t), dtype=float)
             phase = phases[phase_index(phases, t)]
-            held = {
-                c.frame: (np.asarray(c.position), np.asarray(c.rotation)) for c in phase.contacts
-            }
+            held = held_targets(phase.contacts)
             positions = {f: p for f, (p, _) in held.items()}
             pin.framesForwardKinematics(model, data, x[:nq])
             off = max(
@@ -388,9 +391,7 @@ def schedule_reference(
     rest = [True]
     start = 0.0
     for i, phase in enumerate(phases):
-        held_now = {
-            c.frame: (np.asarray(c.position), np.asarray(c.rotation)) for c in phase.contacts
-        }
+        held_now = held_targets(phase.contacts)
         samples = max(2, round(phase.duration / sample_spacing))
         for j in range(1, samples):
             t = start + phase.duration * j / samples
@@ -407,13 +408,11 @@ def schedule_reference(
             worst = max(worst, err)
         end = start + phase.duration
         # At the boundary every contact of both phases is on its target (the lifting
-        # frame has not left, the landing one has arrived); the CoM over the feet of both.
+        # frame has not left, the landing one has arrived); the CoM over the feet the two
+        # phases share.
         held, support = dict(held_now), None
         if i + 1 < len(phases):
-            nxt = {
-                c.frame: (np.asarray(c.position), np.asarray(c.rotation))
-                for c in phases[i + 1].contacts
-            }
+            nxt = held_targets(phases[i + 1].contacts)
             support = tuple(f for f in nxt if f in held_now)
             held.update(nxt)
         q, err = boundary_posture(
@@ -478,7 +477,7 @@ def _refine_keys(
             continue
         t = samples[j]
         phase = phases[phase_index(phases, t)]
-        held = {c.frame: (np.asarray(c.position), np.asarray(c.rotation)) for c in phase.contacts}
+        held = held_targets(phase.contacts)
         q, err = boundary_posture(
             model,
             reference(t)[:nq],
