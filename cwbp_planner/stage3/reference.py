@@ -65,14 +65,22 @@ class IKCollisions:
         return pair_objects(self.geometry, [self.pair_ids[i] for i in idx])
 
 
-def _collision_rows(model, data, col: IKCollisions, kept, objects):
+def _collision_rows(model, data, col: IKCollisions, kept, objects, held: np.ndarray):
+    """Penalty rows ``√w (∂d/∂q dq + min(d − target, 0))`` of the pairs at positions
+    ``kept`` of ``col.pair_ids`` that are below their target or were in an earlier
+    iteration of this solve (``held``, (len(pair_ids),) bool, updated in place): with rows
+    only below the target, a full Gauss-Newton step pushed a pair out, its row went, and
+    the next step pulled it back in (hole_step_on's hand box cycled between 8.4 cm inside
+    its wall and 2.1 cm outside, two iterations apart, up to the iteration cap). A held
+    pair outside its target keeps a zero residual: its row resists moving back in."""
     from cwbp_planner.stage3.collision_residual import distances_and_jacobians
 
     d, jac = distances_and_jacobians(model, data, objects)
     target = col.lower[kept] + col.buffer
-    on = d < target
+    on = (d < target) | held[kept]
+    held[kept[on]] = True
     w = np.sqrt(col.weight)
-    return w * jac[on], w * (d[on] - target[on])
+    return w * jac[on], w * np.minimum(d[on] - target[on], 0.0)
 
 
 def solve_ik(
@@ -91,15 +99,19 @@ def solve_ik(
 
     Each iteration solves ``min Σ w_i ‖J_i dq + e_i‖² + posture_weight ‖dq_joints‖²
     + damping ‖dq‖²`` and clamps joints to their limits; with ``collisions``, the pairs
-    closer than their bound add rows ``√w (∂d/∂q dq + d − bound)``. Stops when the
-    residual falls below ``tol`` or changes by less than 1e-4 (relative) in an iteration.
+    closer than their bound add rows ``√w (∂d/∂q dq + d − bound)`` (`_collision_rows`). A
+    step that raises the residual is halved from the last accepted iterate (each try
+    counts as an iteration). Stops when the residual falls below ``tol`` or by less than
+    1e-4 (relative) in an accepted step; returns the best accepted iterate.
     """
     data = model.createData()
     q = q_init.copy()
     lo, hi = model.lowerPositionLimit, model.upperPositionLimit
     ids = {f: model.getFrameId(f) for f in {*task.positions, *task.rotations, *task.normals}}
-    err_norm = np.inf
+    best = None  # (q, step from it, residual norm, pull part, collision rows)
+    scale = 1.0
     kept, objects = np.zeros(0, int), []
+    held = np.zeros(len(collisions.pair_ids) if collisions is not None else 0, bool)
     for it in range(iterations):
         pin.framesForwardKinematics(model, data, q)
         pin.computeJointJacobians(model, data, q)
@@ -115,7 +127,7 @@ def solve_ik(
                 kept = np.flatnonzero(d < collisions.lower + collisions.screen)
                 objects = collisions.objects(kept)
             if len(kept):
-                jr, er = _collision_rows(model, data, collisions, kept, objects)
+                jr, er = _collision_rows(model, data, collisions, kept, objects, held)
                 rows.append(jr)
                 errs.append(er)
         for f, p in task.positions.items():
@@ -149,13 +161,38 @@ def solve_ik(
             rows.append(w * jcom[:2])
             errs.append(w * (com[:2] - task.com_xy))
         jac, err = np.vstack(rows), np.concatenate(errs)
-        prev, err_norm = err_norm, float(np.linalg.norm(err))
-        if err_norm < tol or (it % 20 and abs(prev - err_norm) < 1e-4 * err_norm):
+        err_norm = float(np.linalg.norm(err))
+        rows_set = (it // 20, int(held.sum()))  # which collision rows the residual has
+        if best is not None and rows_set == best[4] and err_norm > best[2]:
+            # The step raised the residual (signed distances are only piecewise smooth:
+            # full steps cycled a hand in and out of the torso): back to the best iterate
+            # with half the step.
+            scale *= 0.5
+            if scale < 1e-3:
+                break
+            q = _clamped(model, pin.integrate(model, best[0], scale * best[1]), lo, hi)
+            continue
+        stalled = (
+            best is not None
+            and rows_set == best[4]
+            and it % 20
+            and best[2] - err_norm < 1e-4 * err_norm
+        )
+        if err_norm < tol or stalled:
+            best = (q, None, err_norm, pull, rows_set)
             break
         dq = _bounded_step(jac, err, q[7:] - lo[7:], hi[7:] - q[7:], damping, posture_weight)
-        q = pin.integrate(model, q, dq)
-        q[7:] = np.clip(q[7:], lo[7:], hi[7:])
-    return q, float(np.sqrt(max(err_norm**2 - pull, 0.0)))
+        best, scale = (q.copy(), dq, err_norm, pull, rows_set), min(1.0, 2.0 * scale)
+        q = _clamped(model, pin.integrate(model, q, scale * dq), lo, hi)
+    if best is None:
+        return q, np.inf
+    return best[0], float(np.sqrt(max(best[2] ** 2 - best[3], 0.0)))
+
+
+def _clamped(model, q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """``q`` with its joints clipped to their limits."""
+    q[7:] = np.clip(q[7:], lo[7:], hi[7:])
+    return q
 
 
 def _bounded_step(
@@ -255,6 +292,65 @@ def boundary_posture(
     return solve_ik(model, q_init, task, collisions=collisions)
 
 
+def standing_under_guide(model, q: np.ndarray, guide: Mapping[str, np.ndarray]) -> np.ndarray:
+    """The standing posture (nq,) upright with ``q``'s heading, its torso frame at the
+    torso guide (at ``q``'s torso without one)."""
+    out = np.array(q, dtype=float)
+    out[7:] = g1.standing_joint_positions()
+    heading = pin.Quaternion(np.asarray(q[3:7])).toRotationMatrix()
+    yaw = np.arctan2(heading[1, 0], heading[0, 0])
+    out[3:7] = [0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)]
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, out)
+    torso = model.getFrameId("torso")
+    target = guide["torso"] if "torso" in guide else None
+    if target is None:
+        pin.framesForwardKinematics(model, data, np.asarray(q, dtype=float))
+        target = data.oMf[torso].translation.copy()
+        pin.framesForwardKinematics(model, data, out)
+    out[:3] += np.asarray(target) - data.oMf[torso].translation
+    return out
+
+
+def key_posture(
+    model,
+    q_init: np.ndarray,
+    contacts: BoundaryContacts,
+    guide: Mapping[str, np.ndarray],
+    *,
+    tolerance: float = 0.01,
+    **kwargs,
+) -> tuple[np.ndarray, float]:
+    """`boundary_posture` warm-started from ``q_init``; when that leaves a held contact or
+    a collision bound more than ``tolerance`` [m] off, solved again from the standing
+    posture under the torso guide (`standing_under_guide`), and the smaller IK residual
+    kept. The chain of warm starts can end on a branch that cannot hold the next key:
+    hole_step_on's key at 9 s, from the one at 8.5 s, left the landing foot 6.2 cm off
+    with the left thigh 12.5 cm into the sill; from standing, 2 mm and 0.3 cm."""
+    q, err = boundary_posture(model, q_init, contacts, guide, **kwargs)
+    if _key_violation(model, q, contacts, kwargs.get("collisions")) <= tolerance:
+        return q, err
+    retry, retry_err = boundary_posture(
+        model, standing_under_guide(model, q_init, guide), contacts, guide, **kwargs
+    )
+    return (retry, retry_err) if retry_err < err else (q, err)
+
+
+def _key_violation(model, q: np.ndarray, contacts: BoundaryContacts, col) -> float:
+    """Largest distance [m] of a held frame from its target, or of a pair of ``col``
+    below its bound, at ``q``."""
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, q)
+    off = max(
+        (
+            float(np.linalg.norm(data.oMf[model.getFrameId(f)].translation - p))
+            for f, (p, _) in contacts.held.items()
+        ),
+        default=0.0,
+    )
+    return max(off, -_clearance(model, data, col, q))
+
+
 def interpolated_reference(
     model,
     boundary_times: np.ndarray,
@@ -312,16 +408,23 @@ def contact_projected(
     phases,
     *,
     interpolation_weight: float = 1.0,
-    iterations: int = 20,
+    iterations: int = 50,
     tolerance: float = 1e-3,
+    collisions: Callable[[float], IKCollisions] | None = None,
+    collision_tolerance: float = 5e-3,
 ) -> Callable[[float], np.ndarray]:
     """``reference`` with each posture moved onto the contacts of its phase: between two
     keys that hold a contact, an interpolation that also turns the base moves the
     contact off its target (11 cm for a foot of hole_step_on). The IK holds the phase's
     contacts (feet at their surface's orientation, palms' normals along theirs) and
     draws the joints towards the interpolated ones (``interpolation_weight`` [1/rad²]);
-    the base is free. A posture whose contacts are all within ``tolerance`` [m] is kept
-    as interpolated. Velocities stay the interpolation's. Postures are cached by time."""
+    the base is free. With ``collisions(t)``, it also keeps those pairs at their bounds:
+    two collision-free keys 0.5 s apart were joined, once on their contacts, with the
+    head 12 cm into hole_step_on's header. A posture whose contacts are all within
+    ``tolerance`` [m] and whose pairs are no deeper than ``collision_tolerance`` [m]
+    below their bounds is kept as interpolated. ``iterations`` of the IK: with 20,
+    hole_step_on's head stayed 5 cm in the header at 8.76 s. Velocities stay the interpolation's.
+    Postures are cached by time."""
     from cwbp_planner.stage3.problem import phase_index
 
     cache: dict[float, np.ndarray] = {}
@@ -342,7 +445,8 @@ def contact_projected(
                 ),
                 default=0.0,
             )
-            if off <= tolerance:
+            col = collisions(t) if collisions is not None else None
+            if off <= tolerance and _clearance(model, data, col, x[:nq]) >= -collision_tolerance:
                 cache[key] = x
                 return x.copy()
             task = IKTask(
@@ -354,7 +458,7 @@ def contact_projected(
                 nominal=x[7:nq].copy(),
                 nominal_weight=interpolation_weight,
             )
-            x[:nq], _ = solve_ik(model, x[:nq], task, iterations=iterations)
+            x[:nq], _ = solve_ik(model, x[:nq], task, iterations=iterations, collisions=col)
             cache[key] = x
         return cache[key].copy()
 
@@ -395,7 +499,7 @@ def schedule_reference(
         samples = max(2, round(phase.duration / sample_spacing))
         for j in range(1, samples):
             t = start + phase.duration * j / samples
-            q, err = boundary_posture(
+            q, err = key_posture(
                 model,
                 postures[-1],
                 BoundaryContacts(held=held_now),
@@ -415,7 +519,7 @@ def schedule_reference(
             nxt = held_targets(phases[i + 1].contacts)
             support = tuple(f for f in nxt if f in held_now)
             held.update(nxt)
-        q, err = boundary_posture(
+        q, err = key_posture(
             model,
             postures[-1],
             BoundaryContacts(held=held, support=support),
@@ -449,14 +553,15 @@ def schedule_reference(
             times.insert(i, t), postures.insert(i, q), rest.insert(i, False)
             worst = max(worst, err)
     reference = interpolated_reference(model, np.asarray(times), postures, rest=rest, smooth=smooth)
-    return contact_projected(model, reference, phases), postures, worst
+    return contact_projected(model, reference, phases, collisions=collisions), postures, worst
 
 
-def _clearance(model, data, col: IKCollisions, q: np.ndarray) -> float:
-    """Smallest ``d - lower`` [m] over the pairs of ``col`` at configuration ``q``."""
+def _clearance(model, data, col: IKCollisions | None, q: np.ndarray) -> float:
+    """Smallest ``d - lower`` [m] over the pairs of ``col`` at configuration ``q`` (inf
+    without pairs)."""
     from cwbp_planner.stage3.collision_residual import signed_distances
 
-    if not col.pair_ids:
+    if col is None or not col.pair_ids:
         return np.inf
     return float(np.min(signed_distances(model, data, col.geometry, q, col.pair_ids) - col.lower))
 

@@ -89,9 +89,9 @@ def colliding(ctx, flat):
     """The right palm's guide into the torso, a reference that follows it there, and its
     pass 1 alone (hard cones, no collision constraints): (problem, config, result), one
     solve shared by the pass-2 tests."""
-    # 4 cm: pass 1, converged on the reference, leaves the palm 6.2 cm deep (the active-set
-    # round pulls it out of that; from the 11 cm of an 11 cm drag it does not).
-    problem = flat.problem(ctx, palm_shift=0.04, ik_collisions=False)
+    # 9 cm: pass 1, converged on the reference, leaves the palm 2.8 cm deep (6 cm leave
+    # 0.7 cm; 10 cm leave 3.6 cm, of which the active-set round pulls out only 0.3 cm).
+    problem = flat.problem(ctx, palm_shift=0.09, ik_collisions=False)
     cfg = dataclasses.replace(flat.CFG, friction="hard")
     return problem, cfg, solve_stage3(problem, cfg, ctx)
 
@@ -157,7 +157,9 @@ def test_active_set_round_adds_the_pairs_pass_two_missed(ctx, colliding):
     from cwbp_planner.stage3.csqp import PassStats, pass2_config
 
     problem, cfg1, pass1 = colliding
-    cfg = dataclasses.replace(cfg1, self_collision=True, max_iter_pass2=40)
+    # 80 iterations: the reference follows the palm into the torso here (no IK collisions),
+    # and from it 40 pull the palm out only to 2.6 cm.
+    cfg = dataclasses.replace(cfg1, self_collision=True, max_iter_pass2=80)
     cfg2 = pass2_config(cfg)
     before = check_plan(
         ctx, problem, pass1.t, pass1.xs, pass1.us, gains=cfg.contact_gains, dt=cfg.dt
@@ -175,7 +177,7 @@ def test_active_set_round_adds_the_pairs_pass_two_missed(ctx, colliding):
     after = check_plan(
         ctx, problem, ts, np.asarray(xs), np.asarray(us), gains=cfg.contact_gains, dt=cfg.dt
     )
-    # Pulled out to within the check's tolerance (6.2 cm deep before, 1.3 cm after).
+    # Pulled out to within the check's tolerance (2.8 cm deep before).
     assert after.max_penetration <= PENETRATION_TOL < before.max_penetration
     assert after.dynamics_defect < 1e-2
     # Nothing missed any more: no second round.

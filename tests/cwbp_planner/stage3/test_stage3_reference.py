@@ -68,3 +68,51 @@ def test_the_reference_stays_within_the_joint_limits_and_near_standing(hole_step
     # the pelvis tilted 88 degrees; with it no joint strays 2.5 rad from standing.
     deviation = np.abs(q[:, 7:] - g1.standing_joint_positions()).max()
     assert deviation < 2.5
+
+
+def test_every_knot_keeps_its_collision_bounds(hole_step_on):
+    # Keys 0.5 s apart were collision-free, but the curve between them, once moved onto
+    # its contacts, put the head 12 cm into the header at 7.2 s.
+    from cwbp_planner.stage3.collision_residual import pair_distances
+    from cwbp_planner.stage3.testbed import ik_collisions
+
+    ctx, problem, times = hole_step_on
+    bounds = ik_collisions(ctx, Stage3Config(), problem.phases)
+    worst = np.inf
+    for t in times:
+        col = bounds(t)
+        q = np.asarray(problem.state_reference(t))[: ctx.model.nq]
+        worst = min(worst, float(np.min(pair_distances(ctx, q, col.pair_ids) - col.lower)))
+    assert worst > -0.01, f"a pair {-100 * worst:.1f} cm below its bound"
+
+
+@pytest.mark.parametrize("iterations", [20, 21])
+def test_collision_rows_do_not_cycle(hole_step_on, iterations):
+    # A posture drawn (1/rad²) towards one whose right hand is 6.7 cm inside its wall
+    # ends outside it whatever the iteration count: with rows only for the pairs below
+    # their bound, each full step pushed the hand out, dropped its row, and the next
+    # pulled it back in, so the result alternated with the count's parity.
+    from cwbp_planner.stage3.collision_residual import pair_distances
+    from cwbp_planner.stage3.reference import IKTask, held_targets, solve_ik
+    from cwbp_planner.stage3.testbed import ik_collisions
+
+    ctx, problem, _ = hole_step_on
+    m = ctx.model
+    t = 2.8  # the feet held; the right palm reaches for its jamb at 3 s
+    col = ik_collisions(ctx, Stage3Config(), problem.phases)(t)
+    q = np.asarray(problem.state_reference(t))[: m.nq].copy()
+    q[m.getJointId("right_shoulder_pitch_joint") + 5] -= 0.6  # q index of a 1-DoF joint
+    start = float(np.min(pair_distances(ctx, q, col.pair_ids) - col.lower))
+    held = held_targets(problem.phases[phase_index(problem.phases, t)].contacts)
+    task = IKTask(
+        positions={f: p for f, (p, _) in held.items()},
+        position_weights={f: 1e4 for f in held},
+        rotations={f: r for f, (_, r) in held.items()},
+        rotation_weight=1e4,
+        nominal=q[7:].copy(),
+        nominal_weight=1.0,
+    )
+    solved, _ = solve_ik(m, q, task, iterations=iterations, collisions=col)
+    end = float(np.min(pair_distances(ctx, solved, col.pair_ids) - col.lower))
+    assert start < -0.05
+    assert end > -col.buffer, f"{-100 * end:.1f} cm below a bound after {iterations} iterations"
