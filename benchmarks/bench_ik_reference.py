@@ -2,8 +2,10 @@
 registry sequence, from the testbed's nominal start, at every knot, the largest distance
 [cm] of a contact frame from its target while its phase holds it, the largest joint
 deviation [rad] from the standing posture, the largest pelvis tilt [deg] from upright,
-the largest distance [cm] of a tracked free frame from its guide, and the time [s] to
-build the problem and evaluate the reference at every knot.
+the largest distance [cm] of a tracked free frame from its guide, how far [cm] the
+deepest collision pair (Stage 3's pairs, those exempt at a contact left out) is below
+its margin, and the time [s] to build the problem and evaluate the reference at every
+knot.
 
     .venv/bin/python benchmarks/bench_ik_reference.py [--nominal-weight W] [SEQUENCE ...]
 """
@@ -24,8 +26,9 @@ from cwbp_planner.pipeline.baselines import build_guide
 from cwbp_planner.pipeline.config import PipelineConfig
 from cwbp_planner.pipeline.plan import stage3_problem
 from cwbp_planner.stage3 import RobotContext, Stage3Config
+from cwbp_planner.stage3.collision_residual import pair_distances
 from cwbp_planner.stage3.problem import phase_index
-from cwbp_planner.stage3.testbed import environment_obstacles, stage3_phases
+from cwbp_planner.stage3.testbed import environment_obstacles, ik_collisions, stage3_phases
 
 
 def reference_quality(sequence: str, s3: Stage3Config) -> dict[str, float]:
@@ -40,10 +43,16 @@ def reference_quality(sequence: str, s3: Stage3Config) -> dict[str, float]:
     start = time.perf_counter()
     problem = stage3_problem(ctx, s3, q0, phases, guide, obstacles)
     m, data = ctx.model, ctx.model.createData()
+    times = problem.knot_times(s3.dt)
+    postures = [np.asarray(problem.state_reference(t))[: m.nq] for t in times]
+    out = dict(contact=0.0, joint=0.0, tilt=0.0, guide=0.0, depth=0.0)
+    out["time"] = time.perf_counter() - start
     standing = g1.standing_joint_positions()
-    out = dict(contact=0.0, joint=0.0, tilt=0.0, guide=0.0)
-    for t in problem.knot_times(s3.dt):
-        q = np.asarray(problem.state_reference(t))[: m.nq]
+    bounds = ik_collisions(ctx, s3, phases)
+    for t, q in zip(times, postures, strict=True):
+        col = bounds(t)
+        depth = float(np.max(col.lower - pair_distances(ctx, q, col.pair_ids)))
+        out["depth"] = max(out["depth"], depth)
         pin.framesForwardKinematics(m, data, q)
         held = phases[phase_index(phases, t)].contacts
         for c in held:
@@ -57,7 +66,6 @@ def reference_quality(sequence: str, s3: Stage3Config) -> dict[str, float]:
             if f not in in_contact:
                 err = np.linalg.norm(data.oMf[m.getFrameId(f)].translation - np.asarray(refs[f]))
                 out["guide"] = max(out["guide"], float(err))
-    out["time"] = time.perf_counter() - start
     return out
 
 
@@ -70,14 +78,14 @@ def main() -> None:
     print(f"ik_nominal_weight = {args.nominal_weight:g} /rad^2\n")
     print(
         "| sequence | contact off [cm] | joint from standing [rad] | pelvis tilt [deg] "
-        "| guide error [cm] | time [s] |"
+        "| guide error [cm] | pair below its margin [cm] | time [s] |"
     )
-    print("|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|")
     for name in args.sequences or list_sequences():
         r = reference_quality(name, s3)
         print(
             f"| {name} | {100 * r['contact']:.1f} | {r['joint']:.2f} | {r['tilt']:.0f} "
-            f"| {100 * r['guide']:.1f} | {r['time']:.1f} |",
+            f"| {100 * r['guide']:.1f} | {100 * r['depth']:.1f} | {r['time']:.1f} |",
             flush=True,
         )
 
