@@ -175,7 +175,7 @@ def solve_ik(
         stalled = (
             best is not None
             and rows_set == best[4]
-            and it % 20
+            and it % 20 != 0
             and best[2] - err_norm < 1e-4 * err_norm
         )
         if err_norm < tol or stalled:
@@ -300,15 +300,14 @@ def standing_under_guide(model, q: np.ndarray, guide: Mapping[str, np.ndarray]) 
     heading = pin.Quaternion(np.asarray(q[3:7])).toRotationMatrix()
     yaw = np.arctan2(heading[1, 0], heading[0, 0])
     out[3:7] = [0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)]
-    data = model.createData()
-    pin.framesForwardKinematics(model, data, out)
-    torso = model.getFrameId("torso")
-    target = guide["torso"] if "torso" in guide else None
-    if target is None:
+    data, torso = model.createData(), model.getFrameId("torso")
+    if "torso" in guide:
+        target = np.asarray(guide["torso"], dtype=float)
+    else:
         pin.framesForwardKinematics(model, data, np.asarray(q, dtype=float))
         target = data.oMf[torso].translation.copy()
-        pin.framesForwardKinematics(model, data, out)
-    out[:3] += np.asarray(target) - data.oMf[torso].translation
+    pin.framesForwardKinematics(model, data, out)
+    out[:3] += target - data.oMf[torso].translation
     return out
 
 
@@ -423,8 +422,8 @@ def contact_projected(
     head 12 cm into hole_step_on's header. A posture whose contacts are all within
     ``tolerance`` [m] and whose pairs are no deeper than ``collision_tolerance`` [m]
     below their bounds is kept as interpolated. ``iterations`` of the IK: with 20,
-    hole_step_on's head stayed 5 cm in the header at 8.76 s. Velocities stay the interpolation's.
-    Postures are cached by time."""
+    hole_step_on's head stayed 5 cm in the header at 8.76 s. Velocities stay the
+    interpolation's. Postures are cached by time."""
     from cwbp_planner.stage3.problem import phase_index
 
     cache: dict[float, np.ndarray] = {}
