@@ -103,11 +103,14 @@ def test_pass_two_reduces_penetration_of_pass_one(ctx, colliding):
         ctx, problem, pass1.t, pass1.xs, pass1.us, gains=cfg1.contact_gains, dt=cfg1.dt
     )
     assert before.max_penetration > 0.02  # the case collides without pass 2
-    cfg2 = dataclasses.replace(cfg1, self_collision=True, max_iter_pass2=15)
+    # 80 iterations, as the active-set test: with 15 the palm, drawn into the torso by its
+    # guide and the reference alike, comes out only from 2.8 to 2.7 cm.
+    cfg2 = dataclasses.replace(cfg1, self_collision=True, max_iter_pass2=80)
     both = solve_stage3(problem, cfg2, ctx)
     assert both.passes["pass2"].collision_constraints > 0
     after = check_plan(ctx, problem, both.t, both.xs, both.us, gains=cfg2.contact_gains, dt=cfg2.dt)
-    assert after.max_penetration < 0.8 * before.max_penetration
+    # Within the check's tolerance (pass 2 stops at the first plan the check accepts).
+    assert after.max_penetration <= PENETRATION_TOL < before.max_penetration
 
 
 def test_polish_makes_a_stopped_early_plan_feasible(ctx, flat):
