@@ -280,7 +280,7 @@ def _merge(a: argparse.Namespace) -> int:
 def _export_arguments(p: argparse.ArgumentParser) -> None:
     from cwbp_planner.export import FORMATS
 
-    p.add_argument("dataset", help="dataset to export: a registry name (cwbp-g1-v3) or a path")
+    p.add_argument("dataset", help="dataset to export: a registry name (cwbp-g1-v4) or a path")
     p.add_argument(
         "--format",
         choices=tuple(FORMATS),

@@ -4,7 +4,7 @@ writer, merging, and the registry of published datasets.
 The format is documented field by field in ``docs/dataset.md``. Typical use::
 
     from cwbp_gym.dataset import load_dataset
-    ds = load_dataset("cwbp-g1-v3")          # or a path; feasible plans by default
+    ds = load_dataset("cwbp-g1-v4")          # or a path; feasible plans by default
     plan = ds.closest_plan([-0.9, 0.1], testbed="Hole")
     plan.q, plan.tau, plan.contact_forces["left_foot"]
 

@@ -5,7 +5,7 @@
 Typical use (what ``cwbp-planner export`` runs)::
 
     from cwbp_planner.export import export_dataset
-    export_dataset("cwbp-g1-v3", "mjlab", Path("out/mjlab"), feasible_only=True)
+    export_dataset("cwbp-g1-v4", "mjlab", Path("out/mjlab"), feasible_only=True)
 
 An export is complete or absent. Every check (format, output path, optional dependency,
 dataset integrity, a non-empty selection) runs before anything is written; the files are

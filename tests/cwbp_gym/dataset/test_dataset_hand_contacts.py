@@ -19,12 +19,6 @@ HAND_GEOMS = ("col_left_hand", "col_right_hand")
 DEPTH_TOL = 0.01  # [m]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 29 open: the default cwbp-g1-v3 was planned before the palm-tilt bound and "
-    "its hand boxes reach 1.2-2.1 cm into the walls; plans with the bound reach 0.67-1.54 cm, "
-    "but too few are feasible to replace it (docs/benchmark/palm_contacts.md)",
-)
 def test_planned_palm_contacts_keep_the_mujoco_hands_out_of_the_obstacles():
     plans = load_dataset(DEFAULT_DATASET).plans
     palms = [g1.END_EFFECTORS.index(p) for p in g1.PALM_FRAMES]
