@@ -339,15 +339,21 @@ def _key_violation(model, q: np.ndarray, contacts: BoundaryContacts, col) -> flo
     """Largest distance [m] of a held frame from its target, or of a pair of ``col``
     below its bound, at ``q``."""
     data = model.createData()
+    off = _contact_offset(model, data, q, contacts.held)
+    return max(off, -_clearance(model, data, col, q))
+
+
+def _contact_offset(model, data, q: np.ndarray, held) -> float:
+    """Largest distance [m] of a frame of ``held`` ({frame: (target (3,), rotation)}) from
+    its target at ``q`` (forward kinematics into ``data``)."""
     pin.framesForwardKinematics(model, data, q)
-    off = max(
+    return max(
         (
             float(np.linalg.norm(data.oMf[model.getFrameId(f)].translation - p))
-            for f, (p, _) in contacts.held.items()
+            for f, (p, _) in held.items()
         ),
         default=0.0,
     )
-    return max(off, -_clearance(model, data, col, q))
 
 
 def interpolated_reference(
@@ -436,14 +442,7 @@ def contact_projected(
             phase = phases[phase_index(phases, t)]
             held = held_targets(phase.contacts)
             positions = {f: p for f, (p, _) in held.items()}
-            pin.framesForwardKinematics(model, data, x[:nq])
-            off = max(
-                (
-                    np.linalg.norm(data.oMf[model.getFrameId(f)].translation - p)
-                    for f, p in positions.items()
-                ),
-                default=0.0,
-            )
+            off = _contact_offset(model, data, x[:nq], held)
             col = collisions(t) if collisions is not None else None
             if off <= tolerance and _clearance(model, data, col, x[:nq]) >= -collision_tolerance:
                 cache[key] = x
