@@ -45,7 +45,7 @@ def reference_quality(sequence: str, s3: Stage3Config) -> dict[str, float]:
     m, data = ctx.model, ctx.model.createData()
     times = problem.knot_times(s3.dt)
     postures = [np.asarray(problem.state_reference(t))[: m.nq] for t in times]
-    out = dict(contact=0.0, joint=0.0, tilt=0.0, guide=0.0, depth=0.0)
+    out = dict(contact=0.0, joint=0.0, tilt=0.0, turn=0.0, guide=0.0, depth=0.0)
     out["time"] = time.perf_counter() - start
     standing = g1.standing_joint_positions()
     bounds = ik_collisions(ctx, s3, phases)
@@ -61,6 +61,9 @@ def reference_quality(sequence: str, s3: Stage3Config) -> dict[str, float]:
         out["joint"] = max(out["joint"], float(np.abs(q[7:] - standing).max()))
         up = pin.Quaternion(q[3:7]).toRotationMatrix()[2, 2]
         out["tilt"] = max(out["tilt"], float(np.degrees(np.arccos(np.clip(up, -1, 1)))))
+        rot = pin.Quaternion(q[3:7]).toRotationMatrix()
+        turn = np.degrees(np.arctan2(rot[1, 0], rot[0, 0]) - tb.start.yaw)
+        out["turn"] = max(out["turn"], float(abs((turn + 180.0) % 360.0 - 180.0)))
         refs, in_contact = problem.frame_reference(t), {c.frame for c in held}
         for f in problem.tracked_frames:
             if f not in in_contact:
@@ -73,19 +76,31 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("sequences", nargs="*", help="registry sequences (default: all)")
     parser.add_argument("--nominal-weight", type=float, default=Stage3Config().ik_nominal_weight)
+    parser.add_argument("--pelvis-weight", type=float, default=Stage3Config().ik_pelvis_weight)
+    parser.add_argument("--refine-rounds", type=int, default=Stage3Config().reference_refine_rounds)
     args = parser.parse_args()
-    s3 = dataclasses.replace(Stage3Config(), ik_nominal_weight=args.nominal_weight)
-    print(f"ik_nominal_weight = {args.nominal_weight:g} /rad^2\n")
+    s3 = dataclasses.replace(
+        Stage3Config(),
+        ik_nominal_weight=args.nominal_weight,
+        ik_pelvis_weight=args.pelvis_weight,
+        reference_refine_rounds=args.refine_rounds,
+    )
+    print(
+        f"ik_nominal_weight = {args.nominal_weight:g} /rad^2, "
+        f"ik_pelvis_weight = {args.pelvis_weight:g} /rad^2, "
+        f"reference_refine_rounds = {args.refine_rounds}\n"
+    )
     print(
         "| sequence | contact off [cm] | joint from standing [rad] | pelvis tilt [deg] "
-        "| guide error [cm] | pair below its margin [cm] | time [s] |"
+        "| pelvis turn [deg] | guide error [cm] | pair below its margin [cm] | time [s] |"
     )
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|")
     for name in args.sequences or list_sequences():
         r = reference_quality(name, s3)
         print(
             f"| {name} | {100 * r['contact']:.1f} | {r['joint']:.2f} | {r['tilt']:.0f} "
-            f"| {100 * r['guide']:.1f} | {100 * r['depth']:.1f} | {r['time']:.1f} |",
+            f"| {r['turn']:.0f} | {100 * r['guide']:.1f} | {100 * r['depth']:.1f} "
+            f"| {r['time']:.1f} |",
             flush=True,
         )
 

@@ -111,6 +111,7 @@ def stage3_problem(ctx, s3: Stage3Config, q0, phases, guide, obstacles) -> Stage
         refine_rounds=s3.reference_refine_rounds,
         com_weight_braced=s3.ik_com_weight_braced,
         nominal_weight=s3.ik_nominal_weight,
+        pelvis_weight=s3.ik_pelvis_weight,
     )
     return Stage3Problem(
         phases=phases,

@@ -130,6 +130,14 @@ class Stage3Config:
     #: -2.76 rad limit, the pelvis tilted 88°, and pass 1 ending with gaps 1e3 instead
     #: of 2e-4).
     ik_nominal_weight: float = 0.01
+    #: Pull of the reference IK's pelvis towards upright at the held feet's heading
+    #: [1/rad²] (`reference.IKTask.pelvis_rotation`), a key solved without it only when
+    #: it cannot hold its contacts and bounds with it (`reference.key_posture`). Without
+    #: it the keys leaned the pelvis 37-84° and turned it 36-114° off the feet's heading
+    #: (the hip yaw joints reach ±157°); at 30 (a 0.1 rad lean weighs as a 1.7 cm guide
+    #: error), 16-28° and 12-23° on the four Hole sequences
+    #: (`benchmarks/bench_ik_reference.py`).
+    ik_pelvis_weight: float = 30.0
     self_collision: bool = True
     environment_collision: bool = True
     #: Rows of the joint-limit constraint: "state" — joint position and velocity limits

@@ -44,6 +44,11 @@ class IKTask:
     #: whatever redundant posture its warm start drifted into.
     nominal: np.ndarray | None = None
     nominal_weight: float = 0.0
+    #: World rotation (3, 3) the pelvis is drawn towards with ``pelvis_weight`` [1/rad²]
+    #: (None: no pull; the held contacts and guides alone leave the pelvis's lean and
+    #: heading to the warm start, and the hip yaw joints turn it up to ±157°).
+    pelvis_rotation: np.ndarray | None = None
+    pelvis_weight: float = 0.0
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -108,6 +113,7 @@ def solve_ik(
     q = q_init.copy()
     lo, hi = model.lowerPositionLimit, model.upperPositionLimit
     ids = {f: model.getFrameId(f) for f in {*task.positions, *task.rotations, *task.normals}}
+    pelvis = model.getFrameId("pelvis")
     best = None  # (q, step from it, residual norm, pull part, collision rows)
     scale = 1.0
     kept, objects = np.zeros(0, int), []
@@ -148,6 +154,11 @@ def solve_ik(
             w = np.sqrt(task.rotation_weight)
             rows.append(-w * pin.skew(z) @ jac)
             errs.append(w * (z - np.asarray(n)))
+        if task.pelvis_rotation is not None and task.pelvis_weight > 0:
+            jac = pin.getFrameJacobian(model, data, pelvis, pin.LOCAL_WORLD_ALIGNED)[3:]
+            w = np.sqrt(task.pelvis_weight)
+            rows.append(w * jac)
+            errs.append(w * pin.log3(data.oMf[pelvis].rotation @ task.pelvis_rotation.T))
         pull = 0.0  # the nominal rows' squared error, left out of the returned residual
         if task.nominal is not None and task.nominal_weight > 0:
             w = np.sqrt(task.nominal_weight)
@@ -243,6 +254,17 @@ class BoundaryContacts:
         ]
         return np.mean(feet, axis=0)[:2] if feet else None
 
+    def heading(self) -> np.ndarray | None:
+        """Upright rotation (3, 3) at the mean heading of the held feet (None without one)."""
+        x = sum(
+            (np.asarray(r)[:, 0] for f, (_, r) in self.held.items() if f in g1.FOOT_FRAMES),
+            np.zeros(3),
+        )
+        if np.hypot(x[0], x[1]) < 1e-9:
+            return None
+        yaw = np.arctan2(x[1], x[0])
+        return pin.utils.rpyToMatrix(0.0, 0.0, yaw)
+
 
 def boundary_posture(
     model,
@@ -256,6 +278,7 @@ def boundary_posture(
     com_weight: float = 10.0,
     com_weight_braced: float = 1.0,
     nominal_weight: float = 0.0,
+    pelvis_weight: float = 0.0,
     collisions: IKCollisions | None = None,
 ) -> tuple[np.ndarray, float]:
     """IK posture at a phase boundary: held frames on target (feet at their surface's
@@ -288,6 +311,8 @@ def boundary_posture(
         rotation_weight=held_weight,
         nominal=g1.standing_joint_positions(),
         nominal_weight=nominal_weight,
+        pelvis_rotation=contacts.heading(),
+        pelvis_weight=pelvis_weight,
     )
     return solve_ik(model, q_init, task, collisions=collisions)
 
@@ -318,29 +343,41 @@ def key_posture(
     guide: Mapping[str, np.ndarray],
     *,
     tolerance: float = 0.01,
+    pelvis_weight: float = 0.0,
     **kwargs,
 ) -> tuple[np.ndarray, float]:
-    """`boundary_posture` warm-started from ``q_init``; when that leaves a held contact or
-    a collision bound more than ``tolerance`` [m] off, solved again from the standing
-    posture under the torso guide (`standing_under_guide`), and the smaller IK residual
-    kept. The chain of warm starts can end on a branch that cannot hold the next key:
-    hole_step_on's key at 9 s, from the one at 8.5 s, left the landing foot 6.2 cm off
-    with the left thigh 12.5 cm into the sill; from standing, 2 mm and 0.3 cm."""
-    q, err = boundary_posture(model, q_init, contacts, guide, **kwargs)
-    if _key_violation(model, q, contacts, kwargs.get("collisions")) <= tolerance:
-        return q, err
-    retry, retry_err = boundary_posture(
-        model, standing_under_guide(model, q_init, guide), contacts, guide, **kwargs
-    )
-    return (retry, retry_err) if retry_err < err else (q, err)
+    """`boundary_posture` warm-started from ``q_init``, then, while the posture leaves a
+    held contact or a collision bound more than ``tolerance`` [m] off, solved again from
+    the standing posture under the torso guide (`standing_under_guide`) and, with
+    ``pelvis_weight`` > 0, both starts once more without the pelvis pull: the first
+    posture within ``tolerance`` is kept, else the one with the smallest violation. The
+    chain of warm starts can end on a branch that cannot hold the next key: hole_step_on's
+    key at 9 s, from the one at 8.5 s, left the landing foot 6.2 cm off with the left
+    thigh 12.5 cm into the sill; from standing, 2 mm and 0.3 cm."""
+    col = kwargs.get("collisions")
+    starts = (q_init, standing_under_guide(model, q_init, guide))
+    weights = (pelvis_weight, 0.0) if pelvis_weight > 0 else (0.0,)
+    best = None
+    for w in weights:
+        for start in starts:
+            q, err = boundary_posture(model, start, contacts, guide, pelvis_weight=w, **kwargs)
+            violation = _key_violation(model, q, contacts, col)
+            if violation <= tolerance:
+                return q, err
+            if best is None or violation < best[0]:
+                best = (violation, q, err)
+    return best[1], best[2]
 
 
 def _key_violation(model, q: np.ndarray, contacts: BoundaryContacts, col) -> float:
-    """Largest distance [m] of a held frame from its target, or of a pair of ``col``
-    below its bound, at ``q``."""
-    data = model.createData()
-    off = _contact_offset(model, data, q, contacts.held)
-    return max(off, -_clearance(model, data, col, q))
+    """`_posture_violation` of ``contacts.held`` at ``q``."""
+    return _posture_violation(model, model.createData(), q, contacts.held, col)
+
+
+def _posture_violation(model, data, q: np.ndarray, held, col) -> float:
+    """Largest distance [m] of a frame of ``held`` from its target, or of a pair of
+    ``col`` below its bound, at ``q``."""
+    return max(_contact_offset(model, data, q, held), -_clearance(model, data, col, q))
 
 
 def _contact_offset(model, data, q: np.ndarray, held) -> float:
@@ -417,6 +454,7 @@ def contact_projected(
     tolerance: float = 1e-3,
     collisions: Callable[[float], IKCollisions] | None = None,
     collision_tolerance: float = 5e-3,
+    keys: tuple[Sequence[float], Sequence[np.ndarray]] | None = None,
 ) -> Callable[[float], np.ndarray]:
     """``reference`` with each posture moved onto the contacts of its phase: between two
     keys that hold a contact, an interpolation that also turns the base moves the
@@ -428,8 +466,12 @@ def contact_projected(
     head 12 cm into hole_step_on's header. A posture whose contacts are all within
     ``tolerance`` [m] and whose pairs are no deeper than ``collision_tolerance`` [m]
     below their bounds is kept as interpolated. ``iterations`` of the IK: with 20,
-    hole_step_on's head stayed 5 cm in the header at 8.76 s. Velocities stay the
-    interpolation's. Postures are cached by time."""
+    hole_step_on's head stayed 5 cm in the header at 8.76 s. With ``keys`` (times,
+    postures) of the curve, a posture still off after that IK is solved again from the
+    two keys about it and the one with the smallest violation kept: the geodesic between
+    two clear keys put obstructed_right_step's shin 11 cm into the sill at 11.76 s, too
+    deep for the IK from there. Velocities stay the interpolation's. Postures are cached
+    by time."""
     from cwbp_planner.stage3.problem import phase_index
 
     cache: dict[float, np.ndarray] = {}
@@ -456,7 +498,16 @@ def contact_projected(
                 nominal=x[7:nq].copy(),
                 nominal_weight=interpolation_weight,
             )
-            x[:nq], _ = solve_ik(model, x[:nq], task, iterations=iterations, collisions=col)
+            q, _ = solve_ik(model, x[:nq], task, iterations=iterations, collisions=col)
+            violation = _posture_violation(model, data, q, held, col)
+            if keys is not None and violation > max(tolerance, collision_tolerance):
+                i = int(np.clip(np.searchsorted(keys[0], t, side="right") - 1, 0, len(keys[0]) - 2))
+                for start in (keys[1][i], keys[1][i + 1]):
+                    retry, _ = solve_ik(model, start, task, iterations=iterations, collisions=col)
+                    retry_violation = _posture_violation(model, data, retry, held, col)
+                    if retry_violation < violation:
+                        q, violation = retry, retry_violation
+            x[:nq] = q
             cache[key] = x
         return cache[key].copy()
 
@@ -476,6 +527,7 @@ def schedule_reference(
     refine_tolerance: float = 0.01,
     com_weight_braced: float = 1.0,
     nominal_weight: float = 0.0,
+    pelvis_weight: float = 0.0,
 ) -> tuple[Callable[[float], np.ndarray], list[np.ndarray], float]:
     """IK reference of a contact schedule: key postures at every phase boundary (the
     contacts of both sides held, CoM over the shared feet) and at interior times of each
@@ -505,6 +557,7 @@ def schedule_reference(
                 collisions=collisions(t) if collisions else None,
                 com_weight_braced=com_weight_braced,
                 nominal_weight=nominal_weight,
+                pelvis_weight=pelvis_weight,
             )
             times.append(t), postures.append(q), rest.append(False)
             worst = max(worst, err)
@@ -525,6 +578,7 @@ def schedule_reference(
             collisions=collisions(end) if collisions else None,
             com_weight_braced=com_weight_braced,
             nominal_weight=nominal_weight,
+            pelvis_weight=pelvis_weight,
         )
         times.append(end), postures.append(q), rest.append(True)
         worst = max(worst, err)
@@ -543,6 +597,7 @@ def schedule_reference(
             refine_tolerance,
             com_weight_braced,
             nominal_weight,
+            pelvis_weight,
         )
         if not added:
             break
@@ -551,7 +606,10 @@ def schedule_reference(
             times.insert(i, t), postures.insert(i, q), rest.insert(i, False)
             worst = max(worst, err)
     reference = interpolated_reference(model, np.asarray(times), postures, rest=rest, smooth=smooth)
-    return contact_projected(model, reference, phases, collisions=collisions), postures, worst
+    projected = contact_projected(
+        model, reference, phases, collisions=collisions, keys=(times, postures)
+    )
+    return projected, postures, worst
 
 
 def _clearance(model, data, col: IKCollisions | None, q: np.ndarray) -> float:
@@ -565,7 +623,16 @@ def _clearance(model, data, col: IKCollisions | None, q: np.ndarray) -> float:
 
 
 def _refine_keys(
-    model, phases, guide, collisions, reference, times, tolerance, com_braced, nominal_weight
+    model,
+    phases,
+    guide,
+    collisions,
+    reference,
+    times,
+    tolerance,
+    com_braced,
+    nominal_weight,
+    pelvis_weight,
 ):
     """New key postures ``[(t, q, IK residual)]`` at the worst interior time of each
     segment whose interpolation violates a collision bound by more than ``tolerance``."""
@@ -589,6 +656,7 @@ def _refine_keys(
             collisions=collisions(t),
             com_weight_braced=com_braced,
             nominal_weight=nominal_weight,
+            pelvis_weight=pelvis_weight,
         )
         added.append((t, q, err))
     return added
