@@ -22,11 +22,13 @@ from cwbp_planner.stage3.problem import phase_index  # noqa: E402
 from cwbp_planner.stage3.testbed import environment_obstacles, stage3_phases  # noqa: E402
 
 
-def _reference(sequence: str, nominal_weight: float):
+def _reference(sequence: str, nominal_weight: float, pelvis_weight: float | None = None):
     seq = load_sequence(sequence)
     tb = load_testbed(seq.testbed)
     xy = np.asarray(tb.start.base_xy, float)
     s3 = dataclasses.replace(Stage3Config(), ik_nominal_weight=nominal_weight)
+    if pelvis_weight is not None:
+        s3 = dataclasses.replace(s3, ik_pelvis_weight=pelvis_weight)
     guide = build_guide(tb, seq, xy, PipelineConfig(stage3=s3))
     q0, _ = start_pose(tb, xy)
     phases = stage3_phases(tb, seq, np.zeros(3))
@@ -116,3 +118,33 @@ def test_collision_rows_do_not_cycle(hole_step_on, iterations):
     end = float(np.min(pair_distances(ctx, solved, col.pair_ids) - col.lower))
     assert start < -0.05
     assert end > -col.buffer, f"{-100 * end:.1f} cm below a bound after {iterations} iterations"
+
+
+def test_the_pelvis_stays_upright_at_the_feet_heading(hole_step_on):
+    # Nothing held the pelvis: the hip yaw joints (±157°) let the keys turn it 57° off the
+    # feet's heading and lean it 50° (hole_step_on, ik_pelvis_weight 0).
+    _, problem, times = hole_step_on
+    tilt = turn = 0.0
+    for t in times:
+        rot = pin.Quaternion(np.asarray(problem.state_reference(t))[3:7]).toRotationMatrix()
+        tilt = max(tilt, float(np.degrees(np.arccos(np.clip(rot[2, 2], -1.0, 1.0)))))
+        turn = max(turn, abs(float(np.degrees(np.arctan2(rot[1, 0], rot[0, 0])))))
+    assert tilt < 30.0 and turn < 30.0, (tilt, turn)
+
+
+def test_a_projection_the_ik_cannot_clear_starts_again_from_its_keys():
+    # Between two clear keys of obstructed_left_step (its keys solved without the pelvis
+    # pull) the geodesic passed a leg through the sill too deep for the projection's IK
+    # from there: 12.1 cm below its bound. Started again from the keys about that time,
+    # every knot is within 1 cm.
+    from cwbp_planner.stage3.collision_residual import pair_distances
+    from cwbp_planner.stage3.testbed import ik_collisions
+
+    ctx, problem, times = _reference("obstructed_left_step", Stage3Config().ik_nominal_weight, 0.0)
+    bounds = ik_collisions(ctx, Stage3Config(), problem.phases)
+    worst = np.inf
+    for t in times:
+        col = bounds(t)
+        q = np.asarray(problem.state_reference(t))[: ctx.model.nq]
+        worst = min(worst, float(np.min(pair_distances(ctx, q, col.pair_ids) - col.lower)))
+    assert worst > -0.01, f"a pair {-100 * worst:.1f} cm below its bound"
