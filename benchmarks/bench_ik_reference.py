@@ -59,9 +59,8 @@ def reference_quality(sequence: str, s3: Stage3Config) -> dict[str, float]:
             off = np.linalg.norm(data.oMf[m.getFrameId(c.frame)].translation - c.position)
             out["contact"] = max(out["contact"], off)
         out["joint"] = max(out["joint"], float(np.abs(q[7:] - standing).max()))
-        up = pin.Quaternion(q[3:7]).toRotationMatrix()[2, 2]
-        out["tilt"] = max(out["tilt"], float(np.degrees(np.arccos(np.clip(up, -1, 1)))))
         rot = pin.Quaternion(q[3:7]).toRotationMatrix()
+        out["tilt"] = max(out["tilt"], float(np.degrees(np.arccos(np.clip(rot[2, 2], -1, 1)))))
         turn = np.degrees(np.arctan2(rot[1, 0], rot[0, 0]) - tb.start.yaw)
         out["turn"] = max(out["turn"], float(abs((turn + 180.0) % 360.0 - 180.0)))
         refs, in_contact = problem.frame_reference(t), {c.frame for c in held}

@@ -113,7 +113,7 @@ def solve_ik(
     q = q_init.copy()
     lo, hi = model.lowerPositionLimit, model.upperPositionLimit
     ids = {f: model.getFrameId(f) for f in {*task.positions, *task.rotations, *task.normals}}
-    pelvis = model.getFrameId("pelvis")
+    pelvis = model.getFrameId(g1.ROOT_BODY)
     best = None  # (q, step from it, residual norm, pull part, collision rows)
     scale = 1.0
     kept, objects = np.zeros(0, int), []
@@ -421,7 +421,7 @@ def interpolated_reference(
                 )
 
     def reference(t: float) -> np.ndarray:
-        i = int(np.clip(np.searchsorted(times, t, side="right") - 1, 0, n - 2))
+        i = _segment(times, t)
         span = times[i + 1] - times[i]
         s = float(np.clip((t - times[i]) / span, 0.0, 1.0))
         delta = pin.difference(model, postures[i], postures[i + 1])
@@ -437,6 +437,12 @@ def interpolated_reference(
         return np.concatenate([q, jac @ rate])
 
     return reference
+
+
+def _segment(times: Sequence[float], t: float) -> int:
+    """Index ``i`` of the segment ``[times[i], times[i + 1]]`` holding ``t`` (clamped to the
+    first and last)."""
+    return int(np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2))
 
 
 def held_targets(contacts) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -501,7 +507,7 @@ def contact_projected(
             q, _ = solve_ik(model, x[:nq], task, iterations=iterations, collisions=col)
             violation = _posture_violation(model, data, q, held, col)
             if keys is not None and violation > max(tolerance, collision_tolerance):
-                i = int(np.clip(np.searchsorted(keys[0], t, side="right") - 1, 0, len(keys[0]) - 2))
+                i = _segment(keys[0], t)
                 for start in (keys[1][i], keys[1][i + 1]):
                     retry, _ = solve_ik(model, start, task, iterations=iterations, collisions=col)
                     retry_violation = _posture_violation(model, data, retry, held, col)
@@ -541,6 +547,11 @@ def schedule_reference(
     were joined through the other leg's shin by 9 cm (hole_step_on). Returns ``(x_ref(t),
     postures, worst IK residual)``; the first posture is ``q0``.
     """
+    weights = dict(
+        com_weight_braced=com_weight_braced,
+        nominal_weight=nominal_weight,
+        pelvis_weight=pelvis_weight,
+    )
     times, postures, worst = [0.0], [np.asarray(q0, dtype=float)], 0.0
     rest = [True]
     start = 0.0
@@ -555,9 +566,7 @@ def schedule_reference(
                 BoundaryContacts(held=held_now),
                 guide(t),
                 collisions=collisions(t) if collisions else None,
-                com_weight_braced=com_weight_braced,
-                nominal_weight=nominal_weight,
-                pelvis_weight=pelvis_weight,
+                **weights,
             )
             times.append(t), postures.append(q), rest.append(False)
             worst = max(worst, err)
@@ -576,9 +585,7 @@ def schedule_reference(
             BoundaryContacts(held=held, support=support),
             guide(end),
             collisions=collisions(end) if collisions else None,
-            com_weight_braced=com_weight_braced,
-            nominal_weight=nominal_weight,
-            pelvis_weight=pelvis_weight,
+            **weights,
         )
         times.append(end), postures.append(q), rest.append(True)
         worst = max(worst, err)
@@ -588,16 +595,7 @@ def schedule_reference(
             model, np.asarray(times), postures, rest=rest, smooth=smooth
         )
         added = _refine_keys(
-            model,
-            phases,
-            guide,
-            collisions,
-            reference,
-            times,
-            refine_tolerance,
-            com_weight_braced,
-            nominal_weight,
-            pelvis_weight,
+            model, phases, guide, collisions, reference, times, refine_tolerance, weights
         )
         if not added:
             break
@@ -622,20 +620,10 @@ def _clearance(model, data, col: IKCollisions | None, q: np.ndarray) -> float:
     return float(np.min(signed_distances(model, data, col.geometry, q, col.pair_ids) - col.lower))
 
 
-def _refine_keys(
-    model,
-    phases,
-    guide,
-    collisions,
-    reference,
-    times,
-    tolerance,
-    com_braced,
-    nominal_weight,
-    pelvis_weight,
-):
+def _refine_keys(model, phases, guide, collisions, reference, times, tolerance, weights):
     """New key postures ``[(t, q, IK residual)]`` at the worst interior time of each
-    segment whose interpolation violates a collision bound by more than ``tolerance``."""
+    segment whose interpolation violates a collision bound by more than ``tolerance``
+    (``weights``: `boundary_posture`'s CoM, nominal and pelvis weights)."""
     from cwbp_planner.stage3.problem import phase_index
 
     data, nq, added = model.createData(), model.nq, []
@@ -654,9 +642,7 @@ def _refine_keys(
             BoundaryContacts(held=held),
             guide(t),
             collisions=collisions(t),
-            com_weight_braced=com_braced,
-            nominal_weight=nominal_weight,
-            pelvis_weight=pelvis_weight,
+            **weights,
         )
         added.append((t, q, err))
     return added

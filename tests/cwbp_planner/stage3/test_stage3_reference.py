@@ -38,6 +38,20 @@ def _reference(sequence: str, nominal_weight: float, pelvis_weight: float | None
     return ctx, problem, problem.knot_times(s3.dt)
 
 
+def _deepest_below_bound(ctx, problem, times) -> float:
+    """Smallest ``d - bound`` [m] over Stage 3's IK collision pairs at every knot."""
+    from cwbp_planner.stage3.collision_residual import pair_distances
+    from cwbp_planner.stage3.testbed import ik_collisions
+
+    bounds = ik_collisions(ctx, Stage3Config(), problem.phases)
+    worst = np.inf
+    for t in times:
+        col = bounds(t)
+        q = np.asarray(problem.state_reference(t))[: ctx.model.nq]
+        worst = min(worst, float(np.min(pair_distances(ctx, q, col.pair_ids) - col.lower)))
+    return worst
+
+
 @pytest.fixture(scope="module")
 def hole_step_on():
     return _reference("hole_step_on", Stage3Config().ik_nominal_weight)
@@ -75,16 +89,7 @@ def test_the_reference_stays_within_the_joint_limits_and_near_standing(hole_step
 def test_every_knot_keeps_its_collision_bounds(hole_step_on):
     # Keys 0.5 s apart were collision-free, but the curve between them, once moved onto
     # its contacts, put the head 12 cm into the header at 7.2 s.
-    from cwbp_planner.stage3.collision_residual import pair_distances
-    from cwbp_planner.stage3.testbed import ik_collisions
-
-    ctx, problem, times = hole_step_on
-    bounds = ik_collisions(ctx, Stage3Config(), problem.phases)
-    worst = np.inf
-    for t in times:
-        col = bounds(t)
-        q = np.asarray(problem.state_reference(t))[: ctx.model.nq]
-        worst = min(worst, float(np.min(pair_distances(ctx, q, col.pair_ids) - col.lower)))
+    worst = _deepest_below_bound(*hole_step_on)
     assert worst > -0.01, f"a pair {-100 * worst:.1f} cm below its bound"
 
 
@@ -137,14 +142,6 @@ def test_a_projection_the_ik_cannot_clear_starts_again_from_its_keys():
     # pull) the geodesic passed a leg through the sill too deep for the projection's IK
     # from there: 12.1 cm below its bound. Started again from the keys about that time,
     # every knot is within 1 cm.
-    from cwbp_planner.stage3.collision_residual import pair_distances
-    from cwbp_planner.stage3.testbed import ik_collisions
-
-    ctx, problem, times = _reference("obstructed_left_step", Stage3Config().ik_nominal_weight, 0.0)
-    bounds = ik_collisions(ctx, Stage3Config(), problem.phases)
-    worst = np.inf
-    for t in times:
-        col = bounds(t)
-        q = np.asarray(problem.state_reference(t))[: ctx.model.nq]
-        worst = min(worst, float(np.min(pair_distances(ctx, q, col.pair_ids) - col.lower)))
+    reference = _reference("obstructed_left_step", Stage3Config().ik_nominal_weight, 0.0)
+    worst = _deepest_below_bound(*reference)
     assert worst > -0.01, f"a pair {-100 * worst:.1f} cm below its bound"
