@@ -27,7 +27,7 @@ from cwbp_planner.stage3.csqp import (
     solution,
 )
 from cwbp_planner.stage3.feasibility import check_plan
-from cwbp_planner.stage3.problem import RobotContext, Stage3Problem, exempt_pairs
+from cwbp_planner.stage3.problem import RobotContext, Stage3Problem, exempt_pairs, release_dt
 from cwbp_planner.stage3.rollout import closed_loop_rollout
 from cwbp_planner.stage3.tolerances import DEFECT_TOL, PENETRATION_TOL
 
@@ -51,7 +51,7 @@ def active_collision_pairs(
     """Per knot, the pair ids whose distance is below ``collision_activation``."""
     candidates = collision_candidates(ctx, cfg)
     nq = ctx.model.nq
-    active, exempt = [], [exempt_pairs(ctx, problem.phases, t) for t in ts]
+    active, exempt = [], [exempt_pairs(ctx, problem.phases, t, release_dt(cfg)) for t in ts]
     for x, skip in zip(xs, exempt, strict=True):
         ids = [p for p in candidates if p not in skip]
         d = pair_distances(ctx, x[:nq], ids)
@@ -155,7 +155,7 @@ def collision_pass(ctx, cfg, cfg2, problem, ts, xs, us, active, rounds: int, sta
         done, spent = stats.iterations, stats.solve_time
         last = r == rounds
         xs, us = run_csqp(
-            solver, xs, us, iters, stats, cfg, early_stop=last, stop=stop if last else None
+            solver, xs, us, iters, stats, cfg2, early_stop=last, stop=stop if last else None
         )
         stats.iterations += done
         stats.solve_time += spent

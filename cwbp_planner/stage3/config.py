@@ -77,6 +77,17 @@ class Stage3Config:
     #: 4 mm feet landed 4-8 mm off, and the knot that corrects that jolted the held palms
     #: 1.2 cm along their jambs (hole_step_over, obstructed_left_step).
     landing_tolerance: float = 0.002
+    #: Exempt a released contact frame against the obstacle it held at the release knot
+    #: too (`problem.exempt_pairs`), in pass 2, pass 1's collision rows and the IK
+    #: reference. The Euler step leaves the frame on that surface for the knot (it is at
+    #: rest at the last held knot), so the margin bound there is unsatisfiable: on
+    #: hole_step_on from (0.026, -0.030) the left hand box stays -1.8 mm from its wall at
+    #: 12.0 s against a 5 mm bound. From one pass-1 plan, 40 pass-2 iterations ended on a
+    #: dynamics defect of 3.7e-3 alone with it and on six violated criteria without it
+    #: (`benchmarks/bench_pass2.py`); but in four full plans it did not make one more
+    #: feasible (one v5-feasible plan failed with it), so it is off until a larger spot
+    #: check decides (docs/benchmark/stage3_speed.md).
+    release_exempt: bool = False
 
     # --- collisions (eq. 9) -------------------------------------------------------------
     #: Signed-distance lower bound of every collision pair [m].
@@ -195,6 +206,11 @@ class Stage3Config:
     #: merit's, and Table I's 41/50 was planned with the filter: it ships. The polish
     #: always uses the merit.
     line_search: Literal["merit", "filter"] = "filter"
+    #: Iterates the filter remembers: a step is rejected only if one of them has lower
+    #: cost, gaps and constraint violation all three. mim-solvers' 1 (the last iterate)
+    #: ships: 5 and 20 gave the same first 10 pass-2 iterations on hole_step_on from
+    #: (0.026, -0.030) and no lower gaps after 30 (`bench_pass1.py`-style traces).
+    filter_size: int = 1
     #: A pass 1 under the filter whose cost climbs above this multiple of its first
     #: iterate's has run away: it is stopped there and solved again from its start under
     #: the merit line search (0 = never). With the contacts held on their targets
@@ -273,6 +289,14 @@ class Stage3Config:
     #: ADMM iterations between updates of the QP's penalty rho; each update refactorises
     #: the Riccati recursion (a full backward pass, 19 % of an iteration's time).
     rho_update_interval: int = 25
+    #: The ADMM penalty rho is rescaled (OSQP's rule, from the primal and dual residuals)
+    #: only when the estimate differs from it by more than this factor. mim-solvers' 5
+    #: ships; at 1 (rescale at every update) pass 2 of hole_step_on from (0.026, -0.030)
+    #: closed its gaps faster (1.3e-2 by iteration 10 against 1.1), but its primal
+    #: residual fell as its dual one rose (7 against 0.02) and it ended on the same
+    #: dynamics defect (3.9e-3 against 3.7e-3 after 40 iterations) with a cone and a
+    #: joint limit violated.
+    adaptive_rho_tolerance: int = 5
     #: Start each QP's ADMM from the equality-constrained QP's solution (one more
     #: unconstrained backward pass per SQP iteration, 6.5 %), else from the last QP's
     #: duals. With ``limit_rows="joints"``, interval 50 and no such guess an iteration
@@ -282,3 +306,13 @@ class Stage3Config:
     equality_qp_initial_guess: bool = True
     eps_abs: float = 1e-3
     eps_rel: float = 0.0
+    #: CSQP's proximal regularisation of each step (mim-solvers' ``reginit``, added to the
+    #: Riccati recursion's Vxx and Quu diagonals; cost units per squared tangent or
+    #: torque unit). None: mim-solvers' reg_min, 1e-9. At 1e-2 in pass 1 alone, pass 1
+    #: ended with its largest gap 8-480x lower on 4 of 5 cwbp-g1-v5 plans and 4x higher
+    #: on the fifth (hole_step_on from (0.026, -0.030): the check's defect 2.4e-3 against
+    #: 1.0, `bench_pass1.py`), but neither full plan it was tried on became feasible:
+    #: pass 2 undid it (without ``release_exempt``).
+    csqp_reg: float | None = None
+    #: The same in pass 2 and the polish (`csqp.pass2_config`).
+    csqp_reg_pass2: float | None = None

@@ -60,6 +60,8 @@ def make_solver(problem: crocoddyl.ShootingProblem, cfg: Stage3Config) -> mim_so
     solver.equality_qp_initial_guess = cfg.equality_qp_initial_guess
     solver.eps_abs, solver.eps_rel = cfg.eps_abs, cfg.eps_rel
     solver.use_filter_line_search = cfg.line_search == "filter"
+    solver.filter_size = cfg.filter_size
+    solver.adaptive_rho_tolerance = cfg.adaptive_rho_tolerance
     solver.with_callbacks = False
     return solver
 
@@ -156,7 +158,7 @@ def run_csqp(
             log.warning("CSQP: stopped at the %.0f s cap", cfg.max_solve_time)
             break
         solver.max_solve_time = left
-        converged = bool(solver.solve(list(xs), list(us), n, False))
+        converged = bool(solver.solve(list(xs), list(us), n, False, reginit(cfg.csqp_reg)))
         done += int(solver.iter)
         if (callback is not None and callback.fired) or (divergence and divergence.diverged):
             break
@@ -195,6 +197,11 @@ def run_csqp(
         stats.gap_norm,
     )
     return result
+
+
+def reginit(value: float | None) -> float:
+    """CSQP's ``reginit`` for a config's regularisation (NaN: mim-solvers' reg_min)."""
+    return float("nan") if value is None else float(value)
 
 
 def _stalled(cfg: Stage3Config, previous: float | None, cost: float, gaps, violation) -> bool:
@@ -286,4 +293,5 @@ def pass2_config(cfg: Stage3Config) -> Stage3Config:
         w_friction_barrier=cfg.w_friction_barrier_pass2,
         max_qp_iters=cfg.max_qp_iters_pass2,
         w_goal=cfg.w_goal_pass2,
+        csqp_reg=cfg.csqp_reg_pass2,
     )

@@ -367,15 +367,28 @@ def _collision_constraint(ctx, cfg, problem, t, pairs, lower_override):
     )
 
 
-def exempt_pairs(ctx: RobotContext, phases: Sequence[Stage3Phase], t: float) -> set[int]:
-    """Environment pair ids exempt from collision constraints at time ``t`` [s]. A contact
-    frame's primitives are exempt against the obstacle carrying its
-    surface during the phases that hold the contact, and only then (the hand box and the
-    sole box are flush with the surface there; their orientation is held to it by the
-    contact model or a cost). Every other pair keeps the full constraint."""
+def release_dt(cfg: Stage3Config) -> float:
+    """`exempt_pairs`' ``release_dt`` under ``cfg`` [s]: its knot spacing with
+    ``release_exempt``, else 0."""
+    return cfg.dt if cfg.release_exempt else 0.0
+
+
+def exempt_pairs(
+    ctx: RobotContext, phases: Sequence[Stage3Phase], t: float, release_dt: float = 0.0
+) -> set[int]:
+    """Environment pair ids exempt from collision constraints at the knot at time ``t``
+    [s]. A contact frame's primitives are exempt against the obstacle carrying its
+    surface at the knots that hold the contact (the hand box and the sole box are flush
+    with the surface there; their orientation is held to it by the contact model or a
+    cost) and, with ``release_dt`` [s] > 0 (the knot spacing), at the knot that releases
+    it, the first of the next phase: the Euler step leaves a released frame where it was
+    held for that knot (its velocity is zero there), so the margin cannot hold before
+    the knot after. Every other pair keeps the full constraint."""
+    held_in = {phase_index(phases, t), phase_index(phases, max(t - release_dt, 0.0))}
     exempt = {
         (prim, c.obstacle)
-        for c in phases[phase_index(phases, t)].contacts
+        for k in held_in
+        for c in phases[k].contacts
         if c.obstacle
         for prim in contact_primitives(c.frame)
     }

@@ -37,10 +37,11 @@ def solve_stage3(
     ctx: RobotContext | None = None,
     *,
     pass1: tuple[list[np.ndarray], list[np.ndarray]] | None = None,
+    only_pass1: bool = False,
 ) -> Stage3Result:
     """Solve Stage 3 for ``problem`` from its seed (IK reference states; ``cfg.seed``
     torques). ``pass1``: a pass-1 solution ``(xs, us)`` to start pass 2 from instead of
-    solving pass 1 again."""
+    solving pass 1 again; ``only_pass1``: pass 1's plan, without the collision pass."""
     ctx = ctx or RobotContext.build(problem.obstacles)
     ts = problem.knot_times(cfg.dt)
     xs0 = [np.asarray(problem.state_reference(t), dtype=float) for t in ts]
@@ -96,7 +97,7 @@ def solve_stage3(
             solver = constrained = None  # its data (~0.5 GB on a 15 s plan) is not needed again
 
     done = "pass1" in passes and passes["pass1"].stopped_feasible
-    if (cfg.self_collision or cfg.environment_collision) and not done:
+    if (cfg.self_collision or cfg.environment_collision) and not (done or only_pass1):
         pass2 = solve_pass2(ctx, cfg, problem, ts, xs, us, passes)
         if pass2 is not None:
             xs, us = pass2

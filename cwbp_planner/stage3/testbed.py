@@ -18,6 +18,7 @@ from cwbp_planner.stage3.problem import (
     Stage3Phase,
     SurfaceContact,
     exempt_pairs,
+    release_dt,
 )
 from cwbp_planner.stage3.reference import IKCollisions
 
@@ -63,7 +64,7 @@ def ik_collisions(ctx: RobotContext, cfg: Stage3Config, phases) -> Callable[[flo
     candidates = collision_candidates(ctx, cfg)
 
     def at(t: float) -> IKCollisions:
-        skip = exempt_pairs(ctx, phases, t)
+        skip = exempt_pairs(ctx, phases, t, release_dt(cfg))
         ids = tuple(p for p in candidates if p not in skip)
         lower = np.full(len(ids), cfg.collision_margin)
         return IKCollisions(geometry=ctx.geometry, pair_ids=ids, lower=lower)

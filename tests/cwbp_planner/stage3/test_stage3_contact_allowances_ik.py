@@ -44,9 +44,10 @@ def _palm_on_left_jamb() -> SurfaceContact:
 
 
 def test_contacts_are_exempt_against_their_obstacle_only_while_held(hole_ctx) -> None:
-    """The hand box is exempt against the wall carrying its jamb during the palm's
-    contact phase only: a moment before or after it, it is constrained like every pair;
-    the forearm and the other wall never are exempt."""
+    """The hand box is exempt against the wall carrying its jamb at the knots of the
+    palm's contact phase and, with ``release_dt``, at the knot that releases it (the
+    Euler step leaves the palm on the wall for that knot): a knot before or after that, it
+    is constrained like every pair; the forearm and the other wall never are exempt."""
     floor = SurfaceContact(frame="left_foot", position=np.zeros(3), rotation=np.eye(3), mu=0.8)
     palm = _palm_on_left_jamb()
     phases = (
@@ -57,10 +58,14 @@ def test_contacts_are_exempt_against_their_obstacle_only_while_held(hole_ctx) ->
     names = {pid: (prim, obs) for pid, prim, obs in hole_ctx.env_pairs}
     hand = next(p for p, k in names.items() if k == ("left_hand", "wall_left"))
 
+    dt = 0.04
     for t in (1.0, 2.96, 6.04, 8.0):
-        assert exempt_pairs(hole_ctx, phases, t) == set(), t
-    for t in (3.0, 4.5, 5.96):
-        assert exempt_pairs(hole_ctx, phases, t) == {hand}, t
+        assert exempt_pairs(hole_ctx, phases, t, release_dt=dt) == set(), t
+    for t in (3.0, 4.5, 5.96, 6.0):
+        assert exempt_pairs(hole_ctx, phases, t, release_dt=dt) == {hand}, t
+    # Without the release exemption the knot that lets go is constrained.
+    assert exempt_pairs(hole_ctx, phases, 6.0) == set()
+    assert exempt_pairs(hole_ctx, phases, 5.96) == {hand}
 
 
 def test_distance_jacobians_match_finite_differences(hole_ctx) -> None:

@@ -96,6 +96,20 @@ def colliding(ctx, flat):
     return problem, cfg, solve_stage3(problem, cfg, ctx)
 
 
+def test_only_pass1_stops_before_the_collision_pass(ctx, colliding):
+    """With collisions on, ``only_pass1`` returns pass 1's plan: the same as a solve with
+    the collision pass off, still 2.8 cm into the torso (what bench_pass1 measures)."""
+    problem, cfg1, pass1 = colliding
+    cfg = dataclasses.replace(cfg1, self_collision=True)
+    alone = solve_stage3(problem, cfg, ctx, only_pass1=True)
+    assert set(alone.passes) == {"pass1"}
+    np.testing.assert_allclose(alone.xs, pass1.xs, atol=1e-9)
+    report = check_plan(
+        ctx, problem, alone.t, alone.xs, alone.us, gains=cfg.contact_gains, dt=cfg.dt
+    )
+    assert report.max_penetration > PENETRATION_TOL
+
+
 @pytest.mark.slow
 def test_pass_two_reduces_penetration_of_pass_one(ctx, colliding):
     problem, cfg1, pass1 = colliding

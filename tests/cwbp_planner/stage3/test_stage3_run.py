@@ -30,7 +30,8 @@ class FakeSolver:
     def setCallbacks(self, callbacks):
         self.callbacks = list(callbacks)
 
-    def solve(self, xs, us, n, is_feasible):
+    def solve(self, xs, us, n, is_feasible, reginit=float("nan")):
+        self.reginit = reginit
         accepted = self.steps[min(self.calls, len(self.steps) - 1)]
         self.calls += 1
         self.iter = 0
@@ -118,7 +119,7 @@ class RunawaySolver(FakeSolver):
         super().__init__([100])
         self.growth = growth
 
-    def solve(self, xs, us, n, is_feasible):
+    def solve(self, xs, us, n, is_feasible, reginit=float("nan")):
         self.calls += 1
         self.iter = 0
         for _ in range(n):
