@@ -84,9 +84,9 @@ class Stage3Config:
     #: hole_step_on from (0.026, -0.030) the left hand box stays -1.8 mm from its wall at
     #: 12.0 s against a 5 mm bound. From one pass-1 plan, 40 pass-2 iterations ended on a
     #: dynamics defect of 3.7e-3 alone with it and on six violated criteria without it
-    #: (`benchmarks/bench_pass2.py`); but in four full plans it did not make one more
-    #: feasible (one v5-feasible plan failed with it), so it is off until a larger spot
-    #: check decides (docs/benchmark/stage3_speed.md).
+    #: (`benchmarks/bench_pass2.py`); but of four full plans with it, 1 was feasible
+    #: against 2 of the same jobs in cwbp-g1-v5, so it is off until a larger spot check
+    #: decides (docs/benchmark/stage3_speed.md).
     release_exempt: bool = False
 
     # --- collisions (eq. 9) -------------------------------------------------------------
