@@ -20,13 +20,11 @@ import time
 import numpy as np
 
 from cwbp_gym.registry import load_sequence, load_testbed
-from cwbp_planner.guides.schedule import start_pose
 from cwbp_planner.pipeline import pipeline_config
 from cwbp_planner.pipeline.baselines import build_guide
-from cwbp_planner.pipeline.plan import stage3_problem
+from cwbp_planner.pipeline.plan import stage3_inputs, stage3_problem
 from cwbp_planner.stage3 import RobotContext, Stage3Config, solve_stage3
 from cwbp_planner.stage3.polish import check_result
-from cwbp_planner.stage3.testbed import environment_obstacles, stage3_phases
 
 #: (sequence, spawn [m]) of cwbp-g1-v5's plans, one or two per sequence.
 JOBS = (
@@ -55,24 +53,22 @@ def overrides(text: str) -> dict[str, object]:
     return out
 
 
-def setup(sequence: str, xy: np.ndarray, s3: Stage3Config):
-    """The robot context and the Stage-3 problem of one job, as the full pipeline builds
-    them (Stages 1-2 included)."""
+def setup(sequence: str, xy: np.ndarray, s3: Stage3Config, guide=None):
+    """The robot context, the Stage-3 problem and the guides of one job, as the full
+    pipeline builds them (Stages 1-2 unless ``guide`` is given: they do not depend on
+    ``s3``)."""
     seq = load_sequence(sequence)
     tb = load_testbed(seq.testbed)
-    cfg = dataclasses.replace(pipeline_config("full"), stage3=s3)
-    guide = build_guide(tb, seq, xy, cfg)
-    q0, _ = start_pose(tb, xy)
-    shift = np.array([*(xy - np.asarray(tb.start.base_xy)), 0.0])
-    phases = stage3_phases(tb, seq, shift)
-    obstacles = environment_obstacles(tb)
+    if guide is None:
+        guide = build_guide(tb, seq, xy, dataclasses.replace(pipeline_config("full"), stage3=s3))
+    q0, phases, obstacles = stage3_inputs(tb, seq, xy)
     ctx = RobotContext.build(obstacles)
-    return ctx, stage3_problem(ctx, s3, q0, phases, guide, obstacles)
+    return ctx, stage3_problem(ctx, s3, q0, phases, guide, obstacles), guide
 
 
 def pass1(sequence: str, xy: np.ndarray, s3: Stage3Config) -> dict[str, object]:
     """Pass 1 of the full pipeline's Stage 3 on one job; its stats and the check's verdict."""
-    ctx, problem = setup(sequence, xy, s3)
+    ctx, problem, _ = setup(sequence, xy, s3)
     t0 = time.perf_counter()
     result = solve_stage3(problem, s3, ctx, only_pass1=True)
     seconds = time.perf_counter() - t0

@@ -14,10 +14,8 @@ end, and the independent check's verdict on the last iterate. Settings are
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 import platform
-import time
 
 import crocoddyl  # noqa: F401  (loads the libraries mim_solvers links against)
 import mim_solvers
@@ -27,11 +25,12 @@ from bench_pass1 import overrides, setup
 from cwbp_planner.stage3 import Stage3Config, solve_stage3
 from cwbp_planner.stage3.collision_pass import active_collision_pairs
 from cwbp_planner.stage3.csqp import (
+    PassStats,
     Stage3Result,
     build_shooting_problem,
     make_solver,
     pass2_config,
-    reginit,
+    run_csqp,
 )
 from cwbp_planner.stage3.polish import check_result
 
@@ -52,27 +51,25 @@ def pass2(ctx, problem, xs1, us1, s3: Stage3Config) -> dict[str, object]:
     ts = problem.knot_times(s3.dt)
     active = active_collision_pairs(ctx, s3, problem, ts, np.asarray(xs1))
     cfg2 = pass2_config(s3)
-    shooting = build_shooting_problem(ctx, cfg2, problem, ts, active)
-    solver = make_solver(shooting, cfg2)
+    solver = make_solver(build_shooting_problem(ctx, cfg2, problem, ts, active), cfg2)
     gaps = _Gaps()
     solver.setCallbacks([gaps])
-    t0 = time.perf_counter()
-    solver.solve(list(xs1), list(us1), s3.max_iter_pass2, False, reginit(cfg2.csqp_reg))
-    seconds = time.perf_counter() - t0
+    stats = PassStats()
+    xs, us = run_csqp(solver, xs1, us1, s3.max_iter_pass2, stats, cfg2, early_stop=False)
     result = Stage3Result(
         t=ts,
-        xs=np.asarray(solver.xs),
-        us=np.asarray(solver.us),
+        xs=np.asarray(xs),
+        us=np.asarray(us),
         forces={},
         phase_index=np.array([problem.phase_at(t) for t in ts]),
     )
     report = check_result(ctx, problem, result, s3)
     n = len(gaps.gaps)
     return dict(
-        seconds=seconds,
-        iterations=n,
+        seconds=stats.solve_time,
+        iterations=stats.iterations,
         gaps=tuple(f"{gaps.gaps[k - 1]:.1e}" if 0 < k <= n else "-" for k in (10, 20, n)),
-        constraints=float(solver.constraint_norm),
+        constraints=stats.constraint_norm,
         cost=float(solver.cost),
         verdict="feasible" if report.feasible else report.reason,
     )
@@ -98,12 +95,12 @@ def main() -> None:
     for job in args.jobs:
         sequence, _, spawn = job.partition(":")
         xy = np.array([float(v) for v in spawn.split(",")])
-        ctx, problem = setup(sequence, xy, first)
+        ctx, problem, guide = setup(sequence, xy, first)
         plan1 = solve_stage3(problem, first, ctx, only_pass1=True)
         for name in args.configs:
-            s3 = dataclasses.replace(Stage3Config(), **overrides(name))
+            s3 = Stage3Config(**overrides(name))
             # The setting's own IK reference (the x_reg target): release_exempt moves it.
-            ctx2, problem2 = setup(sequence, xy, s3)
+            ctx2, problem2, _ = setup(sequence, xy, s3, guide)
             r = pass2(ctx2, problem2, plan1.xs, plan1.us, s3)
             print(
                 f"| {sequence} | ({xy[0]:+.4f}, {xy[1]:+.4f}) | {name} | {r['iterations']} | "

@@ -20,6 +20,7 @@ from cwbp_planner.pipeline.config import PipelineConfig, pipeline_config
 from cwbp_planner.stage3 import RobotContext, Stage3Config, Stage3Problem, solve_stage3
 from cwbp_planner.stage3.feasibility import FeasibilityReport
 from cwbp_planner.stage3.polish import check_result, polish_plan, wants_polish
+from cwbp_planner.stage3.problem import EnvironmentObstacle, Stage3Phase
 from cwbp_planner.stage3.reference import schedule_reference
 from cwbp_planner.stage3.testbed import environment_obstacles, ik_collisions, stage3_phases
 
@@ -79,10 +80,7 @@ def plan(
         return PipelineResult(failed_plan(spec, tb, seq, str(exc), elapsed), None, None)
     for stage, st in guide.stats.items():
         times[stage], iters[stage] = st.time, st.iterations
-    q0, _ = start_pose(tb, base_xy)
-    shift = np.array([*(base_xy - np.asarray(tb.start.base_xy)), 0.0])
-    phases = stage3_phases(tb, seq, shift)
-    obstacles = environment_obstacles(tb)
+    q0, phases, obstacles = stage3_inputs(tb, seq, base_xy)
     ctx = RobotContext.build(obstacles)
     s3 = cfg.stage3
     t1 = time.perf_counter()
@@ -97,6 +95,16 @@ def plan(
     return PipelineResult(
         assemble_plan(spec, guide, phases, result, report, ctx, times, iters), report, guide
     )
+
+
+def stage3_inputs(
+    tb: Testbed, seq: Sequence, base_xy
+) -> tuple[np.ndarray, tuple[Stage3Phase, ...], tuple[EnvironmentObstacle, ...]]:
+    """What Stage 3 plans ``seq`` on ``tb`` from ``base_xy`` [m] with: the start posture
+    q0 (nq,), the contact phases moved with the spawn, and the testbed's obstacles."""
+    q0, _ = start_pose(tb, base_xy)
+    shift = np.array([*(np.asarray(base_xy, float) - np.asarray(tb.start.base_xy)), 0.0])
+    return q0, stage3_phases(tb, seq, shift), environment_obstacles(tb)
 
 
 def stage3_problem(ctx, s3: Stage3Config, q0, phases, guide, obstacles) -> Stage3Problem:

@@ -209,7 +209,8 @@ class Stage3Config:
     #: Iterates the filter remembers: a step is rejected only if one of them has lower
     #: cost, gaps and constraint violation all three. mim-solvers' 1 (the last iterate)
     #: ships: 5 and 20 gave the same first 10 pass-2 iterations on hole_step_on from
-    #: (0.026, -0.030) and no lower gaps after 30 (`bench_pass1.py`-style traces).
+    #: (0.026, -0.030) and no lower gaps after 30 (pass-2 traces from one pass-1 plan,
+    #: as `benchmarks/bench_pass2.py` runs them).
     filter_size: int = 1
     #: A pass 1 under the filter whose cost climbs above this multiple of its first
     #: iterate's has run away: it is stopped there and solved again from its start under
@@ -291,8 +292,9 @@ class Stage3Config:
     rho_update_interval: int = 25
     #: The ADMM penalty rho is rescaled (OSQP's rule, from the primal and dual residuals)
     #: only when the estimate differs from it by more than this factor. mim-solvers' 5
-    #: ships; at 1 (rescale at every update) pass 2 of hole_step_on from (0.026, -0.030)
-    #: closed its gaps faster (1.3e-2 by iteration 10 against 1.1), but its primal
+    #: ships; at 1 (rescale at every update), with ``release_exempt``, pass 2 of
+    #: hole_step_on from (0.026, -0.030) (`benchmarks/bench_pass2.py`'s plan) closed its
+    #: gaps faster (1.3e-2 by iteration 10 against 1.1), but its primal
     #: residual fell as its dual one rose (7 against 0.02) and it ended on the same
     #: dynamics defect (3.9e-3 against 3.7e-3 after 40 iterations) with a cone and a
     #: joint limit violated.

@@ -158,7 +158,7 @@ def run_csqp(
             log.warning("CSQP: stopped at the %.0f s cap", cfg.max_solve_time)
             break
         solver.max_solve_time = left
-        converged = bool(solver.solve(list(xs), list(us), n, False, reginit(cfg.csqp_reg)))
+        converged = bool(solver.solve(list(xs), list(us), n, False, _reginit(cfg.csqp_reg)))
         done += int(solver.iter)
         if (callback is not None and callback.fired) or (divergence and divergence.diverged):
             break
@@ -199,7 +199,7 @@ def run_csqp(
     return result
 
 
-def reginit(value: float | None) -> float:
+def _reginit(value: float | None) -> float:
     """CSQP's ``reginit`` for a config's regularisation (NaN: mim-solvers' reg_min)."""
     return float("nan") if value is None else float(value)
 
