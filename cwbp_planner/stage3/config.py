@@ -318,3 +318,30 @@ class Stage3Config:
     csqp_reg: float | None = None
     #: The same in pass 2 and the polish (`csqp.pass2_config`).
     csqp_reg_pass2: float | None = None
+    #: How pass 1 controls its CSQP steps (``step_control_pass2``: pass 2 and the
+    #: polish). "mim": mim-solvers' own loop, with
+    #: ``line_search`` and ``csqp_reg`` (the polish on the merit). Its filter accepts a
+    #: step that lowers any one of cost, gaps or constraint violation, and its
+    #: regularisation never rises (mim-solvers 0.3.0 reads a step length its line search
+    #: never sets): from a pass-1 plan with gaps 1e-4 and 14.6 (l1) of constraint
+    #: violation, pass 2's first full step cut the violation to 11.4 and raised the gaps
+    #: to 858 (hole_step_on from (0.026, -0.030), `benchmarks/bench_pass2.py`).
+    #: "levenberg-marquardt": one CSQP iteration per call under the l1 merit (``lm_mu``),
+    #: the proximal regularisation (``reginit``) divided by ``lm_reg_factor`` after a
+    #: full step and multiplied by it after a step of 1/4 or less (or none), from
+    #: ``lm_reg_init``: a trust region on the SQP step, whose linearised contact dynamics
+    #: hold for small steps only.
+    step_control: Literal["mim", "levenberg-marquardt"] = "mim"
+    step_control_pass2: Literal["mim", "levenberg-marquardt"] = "mim"
+    #: The merit's weight on the gaps' and the constraint violation's l1 norms (cost
+    #: units per unit of either; mim-solvers' default is 10). At 1e3 a step that trades
+    #: feasibility for cost is refused: the costs here are 1e2-1e4, a gap of 1e-2 at
+    #: one knot is not worth one unit of tracking.
+    lm_mu: float = 1e3
+    #: Regularisation of the first step [cost per squared tangent or torque unit], and
+    #: its bounds: 1e-2 keeps the first step of a pass that starts far from its
+    #: constraints (pass 2 on a plan 12 cm deep) within reach of its linearisation.
+    lm_reg_init: float = 1e-2
+    lm_reg_min: float = 1e-9
+    lm_reg_max: float = 1e6
+    lm_reg_factor: float = 10.0

@@ -59,7 +59,11 @@ def make_solver(problem: crocoddyl.ShootingProblem, cfg: Stage3Config) -> mim_so
     solver.rho_update_interval = cfg.rho_update_interval
     solver.equality_qp_initial_guess = cfg.equality_qp_initial_guess
     solver.eps_abs, solver.eps_rel = cfg.eps_abs, cfg.eps_rel
-    solver.use_filter_line_search = cfg.line_search == "filter"
+    if cfg.step_control == "levenberg-marquardt":
+        solver.use_filter_line_search = False
+        solver.mu_dynamic = solver.mu_constraint = cfg.lm_mu
+    else:
+        solver.use_filter_line_search = cfg.line_search == "filter"
     solver.filter_size = cfg.filter_size
     solver.adaptive_rho_tolerance = cfg.adaptive_rho_tolerance
     solver.with_callbacks = False
@@ -137,9 +141,12 @@ def run_csqp(
     1e-5 cost changes); with ``stop``, also every ``cfg.feasibility_check_every``
     iterations (a solver callback) and once on the last iterate, stopping when it returns
     a plan; with ``diverge_ratio`` > 0, it ends (``stats.diverged``) once the cost exceeds
-    that multiple of the first iterate's. Fills ``stats`` and returns the solution
-    (copies): the plan the stop test accepted, else the solver's last iterate."""
+    that multiple of the first iterate's. Under ``cfg.step_control``
+    "levenberg-marquardt" each call runs one iteration (`_LevenbergMarquardt`). Fills
+    ``stats`` and returns the solution (copies): the plan the stop test accepted, else
+    the solver's last iterate."""
     chunk = cfg.early_stop_every if early_stop else 0
+    lm = _LevenbergMarquardt(cfg) if cfg.step_control == "levenberg-marquardt" else None
     callback, callbacks = None, []
     if stop is not None and cfg.feasibility_check_every > 0:
         callback = _StopCallback(stop, cfg.feasibility_check_every)
@@ -158,12 +165,21 @@ def run_csqp(
             log.warning("CSQP: stopped at the %.0f s cap", cfg.max_solve_time)
             break
         solver.max_solve_time = left
-        converged = bool(solver.solve(list(xs), list(us), n, False, _reginit(cfg.csqp_reg)))
-        done += int(solver.iter)
+        if lm is not None:
+            before = [np.array(u) for u in us]
+            converged = bool(solver.solve(list(xs), list(us), 1, False, lm.reg))
+            lm.update(solver, before)
+            done += 1  # a call that accepts no step costs its QP too
+        else:
+            converged = bool(solver.solve(list(xs), list(us), n, False, _reginit(cfg.csqp_reg)))
+            done += int(solver.iter)
         if (callback is not None and callback.fired) or (divergence and divergence.diverged):
             break
-        if converged or chunk <= 0:
+        if converged or (chunk <= 0 and lm is None):
             break
+        if lm is not None and (chunk <= 0 or done % chunk):
+            xs, us = solver.xs, solver.us
+            continue
         # A call that accepted no step is called again from the same point: the QP's
         # ADMM duals and rho carry over, so each call runs ``max_qp_iters`` more ADMM
         # iterations on the same QP until its step passes the line search (the tilted
@@ -197,6 +213,32 @@ def run_csqp(
         stats.gap_norm,
     )
     return result
+
+
+class _LevenbergMarquardt:
+    """The regularisation schedule of ``step_control="levenberg-marquardt"``: after each
+    one-iteration CSQP call, the step length its merit line search accepted, read off
+    the controls (``us_new = us + alpha du``; 0 when it accepted none), sets the next
+    call's ``reginit``: divided by ``lm_reg_factor`` after a full step, multiplied by it
+    after one of 1/4 or less, kept after 1/2."""
+
+    def __init__(self, cfg: Stage3Config):
+        self.cfg, self.reg = cfg, cfg.lm_reg_init
+        self.alphas: list[float] = []
+
+    def update(self, solver, us_before) -> None:
+        du = np.concatenate([np.ravel(d) for d in solver.du])
+        moved = np.concatenate(
+            [np.ravel(a) - np.ravel(b) for a, b in zip(solver.us, us_before, strict=True)]
+        )
+        norm = float(du @ du)
+        alpha = 1.0 if norm < 1e-24 else float(moved @ du) / norm
+        self.alphas.append(alpha)
+        cfg = self.cfg
+        if alpha > 0.99:
+            self.reg = max(self.reg / cfg.lm_reg_factor, cfg.lm_reg_min)
+        elif alpha < 0.3:
+            self.reg = min(self.reg * cfg.lm_reg_factor, cfg.lm_reg_max)
 
 
 def _reginit(value: float | None) -> float:
@@ -294,4 +336,5 @@ def pass2_config(cfg: Stage3Config) -> Stage3Config:
         max_qp_iters=cfg.max_qp_iters_pass2,
         w_goal=cfg.w_goal_pass2,
         csqp_reg=cfg.csqp_reg_pass2,
+        step_control=cfg.step_control_pass2,
     )

@@ -78,7 +78,8 @@ def solve_stage3(
                 constrained = build_shooting_problem(ctx, cfg, problem, ts, near)
                 stop = feasible_test(ctx, cfg, problem, ts)
             start = xs, us
-            ratio = cfg.pass1_divergence if cfg.line_search == "filter" else 0.0
+            filtered = cfg.line_search == "filter" and cfg.step_control == "mim"
+            ratio = cfg.pass1_divergence if filtered else 0.0
             solver = make_solver(constrained, cfg)
             xs, us = run_csqp(
                 solver, xs, us, cfg.max_iter_pass1, stats, cfg, stop=stop, diverge_ratio=ratio
