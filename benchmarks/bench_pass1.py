@@ -2,8 +2,9 @@
 ``pass1_collisions``), per (sequence, spawn) and Stage-3 setting, one at a time in one
 process: how far its plan is from dynamically consistent when it ends, by CSQP's own
 norms and by the independent check's dynamics defect. A setting is a comma-separated
-list of `Stage3Config` overrides ("shipped": none). Prints one markdown table; ratios
-are to the first setting's pass-1 time on the same plan.
+list of `Stage3Config` overrides ("shipped": none; a tuple's items joined by ":", e.g.
+``contact_gains=100:25``). Prints one markdown table; ratios are to the first setting's
+pass-1 time on the same plan.
 
     .venv/bin/python benchmarks/bench_pass1.py [--jobs hole_step_on:-0.0019,0.0135 ...]
         [--configs shipped csqp_reg=1e-2]
@@ -48,6 +49,9 @@ def overrides(text: str) -> dict[str, object]:
         if name not in fields:
             raise SystemExit(f"unknown Stage3Config field {name!r} in {text!r}")
         default = getattr(Stage3Config(), name)
+        if isinstance(default, tuple):  # "contact_gains=100:25"
+            out[name] = tuple(type(d)(v) for d, v in zip(default, value.split(":"), strict=True))
+            continue
         kind = float if default is None else type(default)
         out[name] = value in ("1", "true", "True") if kind is bool else kind(value)
     return out
@@ -83,6 +87,7 @@ def pass1(sequence: str, xy: np.ndarray, s3: Stage3Config) -> dict[str, object]:
         defect=report.dynamics_defect,
         limits=max(report.joint_position_violation, report.torque_violation),
         penetration=report.max_penetration,
+        contact=(report.contact_offset, report.contact_slip),
     )
 
 
@@ -94,9 +99,10 @@ def main() -> None:
     print(f"{platform.node()}, {os.cpu_count()} CPUs, one pass at a time\n")
     print(
         "| sequence | spawn [m] | Stage 3 | pass 1 [s] | ratio | iterations | s / iteration "
-        "| CSQP gaps | CSQP constraints | check defect | limits | penetration [cm] |"
+        "| CSQP gaps | CSQP constraints | check defect | limits | penetration [cm] "
+        "| contacts off / along [cm] |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for job in args.jobs:
         sequence, _, spawn = job.partition(":")
         xy = np.array([float(v) for v in spawn.split(",")])
@@ -109,7 +115,8 @@ def main() -> None:
                 f"| {sequence} | ({xy[0]:+.4f}, {xy[1]:+.4f}) | {name} | {r['seconds']:.0f} | "
                 f"{r['seconds'] / base:.2f} | {its} | {r['seconds'] / r['iterations']:.2f} | "
                 f"{r['gaps']:.1e} | {r['constraints']:.1e} | {r['defect']:.1e} | "
-                f"{r['limits']:.1e} | {100 * r['penetration']:.1f} |",
+                f"{r['limits']:.1e} | {100 * r['penetration']:.1f} | "
+                f"{100 * r['contact'][0]:.2f} / {100 * r['contact'][1]:.2f} |",
                 flush=True,
             )
 

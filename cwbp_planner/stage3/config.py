@@ -330,17 +330,24 @@ class Stage3Config:
     #: the proximal regularisation (``reginit``) divided by ``lm_reg_factor`` after a
     #: full step and multiplied by it after a step of 1/4 or less (or none), from
     #: ``lm_reg_init``: a trust region on the SQP step, whose linearised contact dynamics
-    #: hold for small steps only.
+    #: hold for small steps only. Off in both: in pass 2 with ``release_exempt``,
+    #: ``pass1_collisions`` and ``csqp_reg`` 1e-2, 4 of 12 cwbp-g1-v5 jobs were feasible
+    #: (v5: 3), in 172-606 s of Stage 3 (v5: 397-753 s), but three failures left a
+    #: held contact 1.6-6.3 cm off its surface (docs/benchmark/stage3_speed.md). In
+    #: both passes (without ``pass1_collisions``), hole_step_on's pass 1 from
+    #: (0.026, -0.030) ended at gaps 0.26 (l1) against the shipped loop's 210, but that
+    #: plan and obstructed_right_step's from (-0.024, -0.046) ended 10 and 14 cm deep.
     step_control: Literal["mim", "levenberg-marquardt"] = "mim"
     step_control_pass2: Literal["mim", "levenberg-marquardt"] = "mim"
     #: The merit's weight on the gaps' and the constraint violation's l1 norms (cost
     #: units per unit of either; mim-solvers' default is 10). At 1e3 a step that trades
     #: feasibility for cost is refused: the costs here are 1e2-1e4, a gap of 1e-2 at
-    #: one knot is not worth one unit of tracking.
+    #: one knot is not worth one unit of tracking. 1e4 left obstructed_right_step from
+    #: (-0.027, 0.013) with the same landing foot 5.6 cm off its surface (6.3 at 1e3).
     lm_mu: float = 1e3
     #: Regularisation of the first step [cost per squared tangent or torque unit], and
-    #: its bounds: 1e-2 keeps the first step of a pass that starts far from its
-    #: constraints (pass 2 on a plan 12 cm deep) within reach of its linearisation.
+    #: its bounds. The schedule sizes it within a few calls: from a pass-1 plan 12 cm
+    #: deep (hole_step_on), 1e-2 gave steps of 1/32, 1/8 and 1/4, then 1/2 at 10.
     lm_reg_init: float = 1e-2
     lm_reg_min: float = 1e-9
     lm_reg_max: float = 1e6
