@@ -331,7 +331,7 @@ class Stage3Config:
     #: full step and multiplied by it after a step of 1/4 or less (or none), from
     #: ``lm_reg_init``: a trust region on the SQP step, whose linearised contact dynamics
     #: hold for small steps only. Off in both: in pass 2 with ``release_exempt``,
-    #: ``pass1_collisions`` and ``csqp_reg`` 1e-2, 4 of 13 cwbp-g1-v5 jobs were feasible
+    #: ``pass1_collisions`` and ``csqp_reg`` 1e-2, 4 of 14 cwbp-g1-v5 jobs were feasible
     #: (v5: 3), in 172-606 s of Stage 3 (v5: 397-753 s), but four failures left a
     #: held contact 1.6-6.3 cm off its surface (docs/benchmark/stage3_speed.md). In
     #: both passes (without ``pass1_collisions``), hole_step_on's pass 1 from
