@@ -11,6 +11,7 @@ import pinocchio as pin
 
 from cwbp_gym.robot import g1
 from cwbp_planner.stage3 import Stage3Config, Stage3Phase, Stage3Problem, SurfaceContact
+from cwbp_planner.stage3.csqp import build_shooting_problem, make_solver
 from cwbp_planner.stage3.reference import schedule_reference
 from cwbp_planner.stage3.testbed import ik_collisions as ik_collisions_of
 
@@ -80,3 +81,15 @@ CFG = Stage3Config(
     max_iter_pass1=60,
     max_iter_pass2=40,
 )
+
+
+def seeded_solver(ctx, problem: Stage3Problem, cfg: Stage3Config):
+    """A CSQP solver on ``problem``'s pass-1 shooting problem (no collision rows) under
+    ``cfg``, and its seed: the IK reference states from ``problem.x0`` and quasi-static
+    torques. Returns ``(shooting, solver, xs0, us0)``."""
+    ts = problem.knot_times(cfg.dt)
+    xs0 = [np.asarray(problem.state_reference(t), float) for t in ts]
+    xs0[0] = np.asarray(problem.x0, float)
+    shooting = build_shooting_problem(ctx, cfg, problem, ts)
+    us0 = list(shooting.quasiStatic(xs0[:-1]))
+    return shooting, make_solver(shooting, cfg), xs0, us0

@@ -12,23 +12,13 @@ pytest.importorskip("crocoddyl")
 pytest.importorskip("mim_solvers")
 
 from cwbp_planner.stage3 import solve_stage3
-from cwbp_planner.stage3.csqp import (
-    PassStats,
-    build_shooting_problem,
-    make_solver,
-    run_csqp,
-)
+from cwbp_planner.stage3.csqp import PassStats, run_csqp
 from cwbp_planner.stage3.polish import check_result
 
 
-def _first_step(ctx, problem, cfg, reg: float | None) -> float:
+def _first_step(flat, ctx, problem, cfg, reg: float | None) -> float:
     """The largest state change [tangent units] of one CSQP iteration from the seed."""
-    ts = problem.knot_times(cfg.dt)
-    xs0 = [np.asarray(problem.state_reference(t), float) for t in ts]
-    xs0[0] = np.asarray(problem.x0, float)
-    shooting = build_shooting_problem(ctx, cfg, problem, ts)
-    us0 = list(shooting.quasiStatic(xs0[:-1]))
-    solver = make_solver(shooting, cfg)
+    shooting, solver, xs0, us0 = flat.seeded_solver(ctx, problem, cfg)
     reg_cfg = dataclasses.replace(cfg, csqp_reg=reg)
     xs, _ = run_csqp(solver, xs0, us0, 1, PassStats(), reg_cfg, early_stop=False)
     state = shooting.runningModels[0].state
@@ -38,8 +28,8 @@ def _first_step(ctx, problem, cfg, reg: float | None) -> float:
 def test_the_regularisation_reaches_the_solver_and_shortens_its_steps(ctx, flat):
     problem = flat.problem(ctx)
     cfg = flat.CFG
-    free = _first_step(ctx, problem, cfg, None)  # mim-solvers' reg_min
-    damped = _first_step(ctx, problem, cfg, 1e3)
+    free = _first_step(flat, ctx, problem, cfg, None)  # mim-solvers' reg_min
+    damped = _first_step(flat, ctx, problem, cfg, 1e3)
     assert free > 1e-3  # the seed is not the solution: the first step moves it
     # The gaps the step closes are not damped, so it is shorter, not zero (2.1 -> 0.74).
     assert damped < 0.5 * free

@@ -17,8 +17,6 @@ from cwbp_planner.stage3.config import Stage3Config
 from cwbp_planner.stage3.csqp import (
     PassStats,
     _LevenbergMarquardt,
-    build_shooting_problem,
-    make_solver,
     pass2_config,
     run_csqp,
 )
@@ -117,12 +115,7 @@ def _merit_trace(solver, mu: float) -> list[float]:
 def test_the_merit_of_the_iterates_never_rises_and_the_plan_is_feasible(ctx, flat):
     problem = flat.problem(ctx)
     cfg = dataclasses.replace(flat.CFG, step_control="levenberg-marquardt")
-    ts = problem.knot_times(cfg.dt)
-    xs0 = [np.asarray(problem.state_reference(t), float) for t in ts]
-    xs0[0] = np.asarray(problem.x0, float)
-    shooting = build_shooting_problem(ctx, cfg, problem, ts)
-    us0 = list(shooting.quasiStatic(xs0[:-1]))
-    solver = make_solver(shooting, cfg)
+    _, solver, xs0, us0 = flat.seeded_solver(ctx, problem, cfg)
     assert not solver.use_filter_line_search and solver.mu_dynamic == cfg.lm_mu
     trace = _merit_trace(solver, cfg.lm_mu)
     stats = PassStats()
