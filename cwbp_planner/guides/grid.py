@@ -23,11 +23,15 @@ import numpy as np
 from scipy.optimize import minimize
 
 from cwbp_gym.errors import PlanInfeasible
-from cwbp_planner.guides.regions import Polytope, chebyshev_centre
+from cwbp_gym.robot.g1 import FOOT_FRAMES, KNEE_FRAMES
+from cwbp_planner.guides.regions import FRAME_PADDING, Polytope, chebyshev_centre
 from cwbp_planner.guides.schedule import FrameSchedule
 
 WAYPOINT_MARGIN = 0.02  # [m] depth of a chain waypoint inside its overlap (at most)
 REGION_PENALTY = 0.05  # [m] added to a chain's length per region after the first
+#: [m] beyond a frame's padding: a region this near the other leg's standing foot is one
+#: a moving foot or knee does not cross through (a foot is 0.076 m wide, a shin ~0.1 m).
+STANCE_REACH = 0.05
 MAX_CHAIN = 5  # longest region chain searched
 MAX_CANDIDATES = 4  # chains (by a rough length) whose waypoints are optimised
 
@@ -98,11 +102,21 @@ def build_grid(
     fixed_at: dict[str, dict[int, np.ndarray]] = {f: {} for f in schedules}
     for i, duration in enumerate(durations):
         paths = {}
+        stance = {
+            f: np.asarray(sch.contact[i])
+            for f, sch in schedules.items()
+            if f in FOOT_FRAMES and sch.contact[i] is not None
+        }
         for f, sch in schedules.items():
             if sch.fixed[i]:
                 fixed_at[f][i] = np.asarray(sch.start_estimate[i])
             else:
-                paths[f] = region_path(polys[f], sch.start_estimate[i], sch.end_estimate[i])
+                paths[f] = region_path(
+                    polys[f],
+                    sch.start_estimate[i],
+                    sch.end_estimate[i],
+                    avoid=_stance_regions(f, polys[f], stance),
+                )
         if not paths:
             k, frac = 1, np.array([1.0])
         else:
@@ -138,6 +152,21 @@ def _centre(p: Polytope) -> np.ndarray:
     if key not in _CENTRES:
         _CENTRES[key] = chebyshev_centre(p.A, p.b)[0]
     return _CENTRES[key]
+
+
+def _nearest(p: Polytope, x: np.ndarray) -> np.ndarray:
+    """The point (3,) of ``p`` nearest ``x`` (3,) [m]."""
+    if p.violation(x) <= 0.0:
+        return x
+    cons = {"type": "ineq", "fun": lambda y: p.b - p.A @ y, "jac": lambda y: -p.A}
+    res = minimize(
+        lambda y: float(np.sum((y - x) ** 2)),
+        _centre(p),
+        jac=lambda y: 2 * (y - x),
+        constraints=[cons],
+        method="SLSQP",
+    )
+    return res.x if res.success else _centre(p)
 
 
 def _overlaps(polys: list[Polytope]) -> dict[tuple[int, int], Polytope]:
@@ -187,11 +216,26 @@ def _waypoints(start, end, overlaps: list[Polytope]) -> tuple[np.ndarray, float]
     return w.reshape(m, 3), length(w)
 
 
+def _stance_regions(frame: str, polys: list[Polytope], stance: dict[str, np.ndarray]) -> set[int]:
+    """Indices of ``polys`` that a moving foot or knee should not pass through: those
+    within ``STANCE_REACH`` [m] plus the frame's padding of the other leg's standing foot
+    (``stance``: {foot frame: contact position (3,) [m]}). Stage 1 keeps frames apart from
+    obstacles, not from each other: obstructed_right_step's left foot and knee crossed
+    the sill through the door's right side, over the right foot standing on it."""
+    side = frame.split("_")[0]
+    if frame not in (*FOOT_FRAMES, *KNEE_FRAMES):
+        return set()
+    reach = STANCE_REACH + FRAME_PADDING[frame]
+    feet = [p for f, p in stance.items() if not f.startswith(side)]
+    return {j for j, poly in enumerate(polys) if any(poly.violation(p) <= reach for p in feet)}
+
+
 def region_path(
-    polys: list[Polytope], start: np.ndarray, end: np.ndarray
+    polys: list[Polytope], start: np.ndarray, end: np.ndarray, avoid: set[int] = frozenset()
 ) -> tuple[list[int], list[float], list[np.ndarray]]:
     """The region chain from ``start`` to ``end``: region indices, the path length [m] in
-    each, and the polyline (start, one waypoint per overlap, end)."""
+    each, and the polyline (start, one waypoint per overlap, end). Chains through a region
+    of ``avoid`` other than their first and last are dropped while any other joins the two."""
     start, end = np.asarray(start, float), np.asarray(end, float)
     viol0 = np.array([p.violation(start) for p in polys])
     viol1 = np.array([p.violation(end) for p in polys])
@@ -212,11 +256,21 @@ def region_path(
     for i in firsts:
         dfs((int(i),))
 
-    def rough(chain):  # polyline length through the overlaps' Chebyshev centres
-        pts = [start] + [_centre(overlaps[a, b]) for a, b in itertools.pairwise(chain)] + [end]
+    def rough(chain):
+        # Polyline length through the point of each overlap nearest the chord from start
+        # to end (at the overlap's place along the chain): the overlaps' Chebyshev
+        # centres sit anywhere along a long thin overlap (obstructed_right_step's
+        # door-side regions span the whole domain in x), and ranked the left foot's
+        # shortest chain fifth, past the four that were optimised.
+        m = len(chain) - 1
+        pts = [start]
+        for k, (a, b) in enumerate(itertools.pairwise(chain)):
+            pts.append(_nearest(overlaps[a, b], start + (end - start) * (k + 1) / (m + 1)))
+        pts.append(end)
         return sum(np.linalg.norm(q - p) for p, q in itertools.pairwise(pts))
 
-    chains = sorted(chains, key=lambda c: (rough(c), len(c)))[:MAX_CANDIDATES]
+    clear = [c for c in chains if not set(c[1:-1]) & set(avoid)]
+    chains = sorted(clear or chains, key=lambda c: (rough(c), len(c)))[:MAX_CANDIDATES]
     best = None
     for chain in chains:
         ov = [overlaps[a, b] for a, b in itertools.pairwise(chain)]

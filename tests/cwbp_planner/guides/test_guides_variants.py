@@ -10,10 +10,10 @@ from cwbp_planner.guides.solve import GuideConfig, check_guide, plan_guide, prox
 
 
 def test_stage2_repairs_stage1_self_collisions(plan) -> None:
-    tb, _, _, g1 = plan("obstructed_right_step", stage2=False)
-    _, _, _, g2 = plan("obstructed_right_step")
+    tb, _, _, g1 = plan("hole_step_on", stage2=False)
+    _, _, _, g2 = plan("hole_step_on")
     a1, a2 = proxy_alpha(g1, tb.start.yaw).min(), proxy_alpha(g2, tb.start.yaw).min()
-    assert a1 < 0.9  # Stage 1 alone lets the swing leg pass through the stance leg
+    assert a1 < 0.9  # Stage 1 keeps frames out of obstacles, not out of each other
     assert a2 >= 1 - 1e-6
     # Warm start: Stage 2 begins at Stage 1's optimum, so its cost rises only a little.
     assert g2.stats["stage2"].objective >= g1.stats["stage1"].objective - 1e-6
