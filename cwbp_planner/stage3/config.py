@@ -41,14 +41,6 @@ class Stage3Config:
     #: alone (``w_palm_orientation``) a palm tipped 17° at a foot's touchdown and its box
     #: went 2.1 cm into the jamb (obstructed_left_step, cwbp-g1-v3).
     palm_tilt_max: float = 0.06
-    #: A held palm's hand box no deeper than this [m] in its surface (hard, every knot
-    #: that holds it, both passes; 0: off): each corner of the box's palm face at least
-    #: ``-palm_depth_max`` above the surface plane (`palm_depth`). The check rejects a
-    #: held hand deeper than 1 cm; 2 mm of that is left to the knots' Euler drift
-    #: between the bound's linearisations. The tilt bound reaches the same end by a
-    #: proxy: with the palm point 0.4-0.7 cm into the wall at a foot's touchdown and the
-    #: tilt at its bound, four cwbp-g1-v5 plans failed on a hand 1.1-1.2 cm deep.
-    palm_depth_max: float = 0.0
     #: State regularisation to the IK reference, w_xReg: keeps posture near the seed.
     w_xreg: float = 1.0
     w_xreg_terminal: float = 1e2

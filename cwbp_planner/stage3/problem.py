@@ -24,7 +24,6 @@ from cwbp_gym.robot.collision_model import REFINED_SET
 from cwbp_planner.stage3.collision_residual import ResidualModelCollisionDistances
 from cwbp_planner.stage3.config import Stage3Config
 from cwbp_planner.stage3.limit_residual import ResidualModelJointPositions
-from cwbp_planner.stage3.palm_depth import ResidualModelPalmDepth, palm_face_corners
 
 FOOT_HALF_SIZE = tuple(REFINED_SET.by_name()["left_foot"].half[:2])  # [m] support rectangle
 
@@ -174,8 +173,6 @@ def _add_contacts(ctx, cfg, phase, contacts, costs, constraints) -> None:
             residual = crocoddyl.ResidualModelContactFrictionCone(state, fid, cone, nu)
             if c.frame in g1.PALM_FRAMES and cfg.palm_tilt_max > 0:
                 constraints.addConstraint(f"{c.frame}_tilt", _palm_tilt(ctx, cfg, fid, rot))
-            if c.frame in g1.PALM_FRAMES and cfg.palm_depth_max > 0:
-                constraints.addConstraint(f"{c.frame}_depth", _palm_depth(ctx, cfg, c, fid))
         contacts.addContact(c.frame, model)
         if cfg.friction == "hard":
             constraints.addConstraint(
@@ -201,23 +198,6 @@ def _palm_tilt(ctx, cfg, fid: int, rotation: np.ndarray) -> crocoddyl.Constraint
     a = cfg.palm_tilt_max
     return crocoddyl.ConstraintModelResidual(
         ctx.state, residual, np.array([-a, -a, -np.inf]), np.array([a, a, np.inf])
-    )
-
-
-def _palm_depth(ctx, cfg, contact: SurfaceContact, fid: int) -> crocoddyl.ConstraintModelResidual:
-    """A held palm's hand box at most ``palm_depth_max`` [m] deep in its surface: each
-    corner of its palm face at least that far above the plane through the contact's target
-    (normal: the third column of its rotation)."""
-    residual = ResidualModelPalmDepth(
-        ctx.state,
-        fid,
-        palm_face_corners(contact.frame),
-        np.asarray(contact.position),
-        np.asarray(contact.rotation)[:, 2],
-        ctx.actuation.nu,
-    )
-    return crocoddyl.ConstraintModelResidual(
-        ctx.state, residual, np.full(4, -cfg.palm_depth_max), np.full(4, np.inf)
     )
 
 
