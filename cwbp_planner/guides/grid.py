@@ -17,6 +17,7 @@ the graph of overlapping padded regions; its waypoints (one in each overlap, kep
 from __future__ import annotations
 
 import itertools
+from collections.abc import Set as AbstractSet
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,7 +25,7 @@ from scipy.optimize import minimize
 
 from cwbp_gym.errors import PlanInfeasible
 from cwbp_gym.robot.g1 import FOOT_FRAMES, KNEE_FRAMES
-from cwbp_planner.guides.regions import FRAME_PADDING, Polytope, chebyshev_centre
+from cwbp_planner.guides.regions import FRAME_PADDING, Polytope, chebyshev_centre, project
 from cwbp_planner.guides.schedule import FrameSchedule
 
 WAYPOINT_MARGIN = 0.02  # [m] depth of a chain waypoint inside its overlap (at most)
@@ -154,21 +155,6 @@ def _centre(p: Polytope) -> np.ndarray:
     return _CENTRES[key]
 
 
-def _nearest(p: Polytope, x: np.ndarray) -> np.ndarray:
-    """The point (3,) of ``p`` nearest ``x`` (3,) [m]."""
-    if p.violation(x) <= 0.0:
-        return x
-    cons = {"type": "ineq", "fun": lambda y: p.b - p.A @ y, "jac": lambda y: -p.A}
-    res = minimize(
-        lambda y: float(np.sum((y - x) ** 2)),
-        _centre(p),
-        jac=lambda y: 2 * (y - x),
-        constraints=[cons],
-        method="SLSQP",
-    )
-    return res.x if res.success else _centre(p)
-
-
 def _overlaps(polys: list[Polytope]) -> dict[tuple[int, int], Polytope]:
     """Overlaps of pairs of ``polys`` (cached), shrunk to keep waypoints inside."""
     key = tuple((p.name, p.A.tobytes(), p.b.tobytes()) for p in polys)
@@ -220,18 +206,18 @@ def _stance_regions(frame: str, polys: list[Polytope], stance: dict[str, np.ndar
     """Indices of ``polys`` that a moving foot or knee should not pass through: those
     within ``STANCE_REACH`` [m] plus the frame's padding of the other leg's standing foot
     (``stance``: {foot frame: contact position (3,) [m]}). Stage 1 keeps frames apart from
-    obstacles, not from each other: obstructed_right_step's left foot and knee crossed
-    the sill through the door's right side, over the right foot standing on it."""
-    side = frame.split("_")[0]
+    obstacles, not from each other: without this, obstructed_right_step's left foot and
+    knee would cross the sill through the door's right side, over the right foot on it."""
     if frame not in (*FOOT_FRAMES, *KNEE_FRAMES):
         return set()
+    side = frame.split("_")[0]
     reach = STANCE_REACH + FRAME_PADDING[frame]
     feet = [p for f, p in stance.items() if not f.startswith(side)]
     return {j for j, poly in enumerate(polys) if any(poly.violation(p) <= reach for p in feet)}
 
 
 def region_path(
-    polys: list[Polytope], start: np.ndarray, end: np.ndarray, avoid: set[int] = frozenset()
+    polys: list[Polytope], start: np.ndarray, end: np.ndarray, avoid: AbstractSet[int] = frozenset()
 ) -> tuple[list[int], list[float], list[np.ndarray]]:
     """The region chain from ``start`` to ``end``: region indices, the path length [m] in
     each, and the polyline (start, one waypoint per overlap, end). Chains through a region
@@ -258,18 +244,18 @@ def region_path(
 
     def rough(chain):
         # Polyline length through the point of each overlap nearest the chord from start
-        # to end (at the overlap's place along the chain): the overlaps' Chebyshev
-        # centres sit anywhere along a long thin overlap (obstructed_right_step's
-        # door-side regions span the whole domain in x), and ranked the left foot's
-        # shortest chain fifth, past the four that were optimised.
+        # to end (at the overlap's place along the chain), not through its Chebyshev
+        # centre, which can sit anywhere along a long thin overlap (obstructed_right_step's
+        # door-side regions span the whole domain in x): only MAX_CANDIDATES chains by
+        # this length are optimised, so it has to rank the shortest one among them.
         m = len(chain) - 1
         pts = [start]
         for k, (a, b) in enumerate(itertools.pairwise(chain)):
-            pts.append(_nearest(overlaps[a, b], start + (end - start) * (k + 1) / (m + 1)))
+            pts.append(project([overlaps[a, b]], start + (end - start) * (k + 1) / (m + 1)))
         pts.append(end)
         return sum(np.linalg.norm(q - p) for p, q in itertools.pairwise(pts))
 
-    clear = [c for c in chains if not set(c[1:-1]) & set(avoid)]
+    clear = [c for c in chains if not avoid.intersection(c[1:-1])]
     chains = sorted(clear or chains, key=lambda c: (rough(c), len(c)))[:MAX_CANDIDATES]
     best = None
     for chain in chains:
