@@ -7,7 +7,8 @@ deepest collision pair (Stage 3's pairs, those exempt at a contact left out) is 
 its margin, and the time [s] to build the problem and evaluate the reference at every
 knot.
 
-    .venv/bin/python benchmarks/bench_ik_reference.py [--nominal-weight W] [SEQUENCE ...]
+    .venv/bin/python benchmarks/bench_ik_reference.py [--nominal-weight W] [--pelvis-weight W]
+        [--pelvis-pitch-weight W] [SEQUENCE ...]
 """
 
 from __future__ import annotations
@@ -76,17 +77,25 @@ def main() -> None:
     parser.add_argument("sequences", nargs="*", help="registry sequences (default: all)")
     parser.add_argument("--nominal-weight", type=float, default=Stage3Config().ik_nominal_weight)
     parser.add_argument("--pelvis-weight", type=float, default=Stage3Config().ik_pelvis_weight)
+    parser.add_argument(
+        "--pelvis-pitch-weight",
+        type=float,
+        default=Stage3Config().ik_pelvis_pitch_weight,
+        help="the pelvis pull's weight on forward lean [1/rad^2] (default: --pelvis-weight)",
+    )
     parser.add_argument("--refine-rounds", type=int, default=Stage3Config().reference_refine_rounds)
     args = parser.parse_args()
     s3 = dataclasses.replace(
         Stage3Config(),
         ik_nominal_weight=args.nominal_weight,
         ik_pelvis_weight=args.pelvis_weight,
+        ik_pelvis_pitch_weight=args.pelvis_pitch_weight,
         reference_refine_rounds=args.refine_rounds,
     )
     print(
         f"ik_nominal_weight = {args.nominal_weight:g} /rad^2, "
         f"ik_pelvis_weight = {args.pelvis_weight:g} /rad^2, "
+        f"ik_pelvis_pitch_weight = {args.pelvis_pitch_weight} /rad^2, "
         f"reference_refine_rounds = {args.refine_rounds}\n"
     )
     print(

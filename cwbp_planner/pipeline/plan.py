@@ -120,6 +120,7 @@ def stage3_problem(ctx, s3: Stage3Config, q0, phases, guide, obstacles) -> Stage
         com_weight_braced=s3.ik_com_weight_braced,
         nominal_weight=s3.ik_nominal_weight,
         pelvis_weight=s3.ik_pelvis_weight,
+        pelvis_pitch_weight=s3.ik_pelvis_pitch_weight,
     )
     return Stage3Problem(
         phases=phases,

@@ -149,6 +149,9 @@ class Stage3Config:
     #: error), 16-28° and 12-23° on the four Hole sequences
     #: (`benchmarks/bench_ik_reference.py`).
     ik_pelvis_weight: float = 30.0
+    #: That pull's weight on the pelvis's forward lean (pitch about the heading's lateral
+    #: axis) [1/rad²] (None: ``ik_pelvis_weight``).
+    ik_pelvis_pitch_weight: float | None = None
     self_collision: bool = True
     environment_collision: bool = True
     #: Rows of the joint-limit constraint: "state" — joint position and velocity limits

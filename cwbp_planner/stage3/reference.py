@@ -49,6 +49,9 @@ class IKTask:
     #: heading to the warm start, and the hip yaw joints turn it up to ±157°).
     pelvis_rotation: np.ndarray | None = None
     pelvis_weight: float = 0.0
+    #: Weight [1/rad²] of the pelvis's pitch about ``pelvis_rotation``'s y axis (forward
+    #: lean) in that pull (None: ``pelvis_weight``, as its roll and heading).
+    pelvis_pitch_weight: float | None = None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -156,9 +159,15 @@ def solve_ik(
             errs.append(w * (z - np.asarray(n)))
         if task.pelvis_rotation is not None and task.pelvis_weight > 0:
             jac = pin.getFrameJacobian(model, data, pelvis, pin.LOCAL_WORLD_ALIGNED)[3:]
-            w = np.sqrt(task.pelvis_weight)
-            rows.append(w * jac)
-            errs.append(w * pin.log3(data.oMf[pelvis].rotation @ task.pelvis_rotation.T))
+            lateral = task.pelvis_rotation[:, 1]
+            pitch = task.pelvis_pitch_weight
+            pitch = task.pelvis_weight if pitch is None else pitch
+            # √w on roll and heading, √w_pitch on the lean about the heading's lateral axis.
+            w = np.sqrt(task.pelvis_weight) * np.eye(3) + (
+                np.sqrt(pitch) - np.sqrt(task.pelvis_weight)
+            ) * np.outer(lateral, lateral)
+            rows.append(w @ jac)
+            errs.append(w @ pin.log3(data.oMf[pelvis].rotation @ task.pelvis_rotation.T))
         pull = 0.0  # the nominal rows' squared error, left out of the returned residual
         if task.nominal is not None and task.nominal_weight > 0:
             w = np.sqrt(task.nominal_weight)
@@ -279,6 +288,7 @@ def boundary_posture(
     com_weight_braced: float = 1.0,
     nominal_weight: float = 0.0,
     pelvis_weight: float = 0.0,
+    pelvis_pitch_weight: float | None = None,
     collisions: IKCollisions | None = None,
 ) -> tuple[np.ndarray, float]:
     """IK posture at a phase boundary: held frames on target (feet at their surface's
@@ -313,6 +323,7 @@ def boundary_posture(
         nominal_weight=nominal_weight,
         pelvis_rotation=contacts.heading(),
         pelvis_weight=pelvis_weight,
+        pelvis_pitch_weight=pelvis_pitch_weight,
     )
     return solve_ik(model, q_init, task, collisions=collisions)
 
@@ -534,6 +545,7 @@ def schedule_reference(
     com_weight_braced: float = 1.0,
     nominal_weight: float = 0.0,
     pelvis_weight: float = 0.0,
+    pelvis_pitch_weight: float | None = None,
 ) -> tuple[Callable[[float], np.ndarray], list[np.ndarray], float]:
     """IK reference of a contact schedule: key postures at every phase boundary (the
     contacts of both sides held, CoM over the shared feet) and at interior times of each
@@ -551,6 +563,7 @@ def schedule_reference(
         com_weight_braced=com_weight_braced,
         nominal_weight=nominal_weight,
         pelvis_weight=pelvis_weight,
+        pelvis_pitch_weight=pelvis_pitch_weight,
     )
     times, postures, worst = [0.0], [np.asarray(q0, dtype=float)], 0.0
     rest = [True]

@@ -145,3 +145,36 @@ def test_a_projection_the_ik_cannot_clear_starts_again_from_its_keys():
     reference = _reference("obstructed_left_step", Stage3Config().ik_nominal_weight, 0.0)
     worst = _deepest_below_bound(*reference)
     assert worst > -0.01, f"a pair {-100 * worst:.1f} cm below its bound"
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.7])
+def test_the_pelvis_pitch_weight_frees_only_the_lean_about_the_heading(yaw):
+    # A pelvis pull alone on a pelvis leaned 0.4 rad forward and rolled 0.3 rad about a
+    # heading `yaw`: at the full weight both go; with the pitch weight 0 the roll and the
+    # heading still go and the forward lean stays.
+    from cwbp_gym.robot.pinocchio_model import build_pinocchio_model
+    from cwbp_planner.stage3.reference import IKTask, solve_ik
+
+    m = build_pinocchio_model()
+    heading = pin.utils.rpyToMatrix(0.0, 0.0, yaw)
+    q = pin.neutral(m)
+    start = heading @ pin.utils.rpyToMatrix(0.3, 0.4, 0.2)  # roll, pitch, extra turn
+    q[3:7] = pin.Quaternion(start).coeffs()
+
+    def lean(pitch_weight):
+        task = IKTask(
+            positions={},
+            position_weights={},
+            rotations={},
+            pelvis_rotation=heading,
+            pelvis_weight=30.0,
+            pelvis_pitch_weight=pitch_weight,
+        )
+        solved, _ = solve_ik(m, q, task)
+        rel = heading.T @ pin.Quaternion(solved[3:7]).toRotationMatrix()
+        return pin.log3(rel)  # about the heading's (forward, lateral, up) axes [rad]
+
+    full, free = lean(None), lean(0.0)
+    assert np.abs(full).max() < 1e-3, full
+    assert abs(free[0]) < 1e-3 and abs(free[2]) < 1e-3, free
+    assert abs(free[1]) > 0.3, free
