@@ -435,6 +435,14 @@ def _benchmark_arguments(p: argparse.ArgumentParser) -> None:
         help="keep the trials already in OUT/table1.json and plan only the rest",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--from-dataset",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="plan nothing: the table of a build-dataset FILE's plans (its planner's "
+        "configuration, every job a trial, failed jobs included)",
+    )
 
 
 @CLI.command(
@@ -447,8 +455,14 @@ def _benchmark_arguments(p: argparse.ArgumentParser) -> None:
 )
 def _benchmark(a: argparse.Namespace) -> int:
     from cwbp_planner.pipeline import pipeline_config
-    from cwbp_planner.pipeline.benchmark import run_benchmark
+    from cwbp_planner.pipeline.benchmark import run_benchmark, trials_from_dataset, write_tables
 
+    if a.from_dataset is not None:
+        _, trials = trials_from_dataset(a.from_dataset)
+        write_tables(trials, a.out)
+        print((a.out / "table1.md").read_text(), end="")
+        print(f"wrote {a.out}/table1.md, table1.json, fig5_margins.png ({len(trials)} trials)")
+        return 0
     for c in a.configs:
         pipeline_config(c)  # fail early on an unknown name
     if a.workers < 1:

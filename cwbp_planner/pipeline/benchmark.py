@@ -110,6 +110,97 @@ def run_trial(config: str, sequence: str, base_xy) -> Trial:
     )
 
 
+def plan_margins(plan, ctx=None) -> tuple[np.ndarray, np.ndarray]:
+    """Fig. 5's margins of a stored plan, as the feasibility check measures them: per knot
+    (T,), the smallest signed distance [m] over the robot's self and environment pairs and
+    the smallest joint-limit margin [rad]. ``ctx``: the plan testbed's `RobotContext`
+    (built when None)."""
+    from cwbp_planner.stage3 import RobotContext
+    from cwbp_planner.stage3.collision_residual import pair_distances
+    from cwbp_planner.stage3.testbed import environment_obstacles
+
+    ctx = ctx or RobotContext.build(environment_obstacles(load_testbed(plan.testbed)))
+    pairs = ctx.self_pairs + [pid for pid, _, _ in ctx.env_pairs]
+    min_d = np.array([pair_distances(ctx, q, pairs).min() for q in plan.q])
+    lo, hi = ctx.model.lowerPositionLimit[7:], ctx.model.upperPositionLimit[7:]
+    qj = np.asarray(plan.q)[:, 7:]
+    return min_d, np.minimum(qj - lo, hi - qj).min(axis=1)
+
+
+def trials_from_dataset(source) -> tuple[str, list[Trial]]:
+    """Table I trials of a `build-dataset` file, with no planning: ``(config, trials)``,
+    the pipeline configuration its planner ran (``planner_config["name"]``) and one trial
+    per job, in file order: a plan's stored verdict and reason, its stage times summed
+    [s], its iterations and its Fig. 5 margins (`plan_margins`); a job that left no plan
+    (crash, timeout, error; the file's failure records) is a failed trial with its
+    message. A plan whose testbed definition differs from the registry's raises
+    `CwbpError` (its margins would be measured against other obstacles)."""
+    from cwbp_gym.dataset.reader import iter_plans, read_failures, read_meta
+    from cwbp_gym.registry import definition_hash
+    from cwbp_planner.stage3 import RobotContext
+    from cwbp_planner.stage3.testbed import environment_obstacles
+
+    meta = read_meta(source)
+    config = str(meta.planner_config.get("name", "?"))
+    contexts: dict[str, object] = {}
+    trials = []
+    for plan in iter_plans(source):
+        want = json.loads(plan.job_spec).get("testbed_hash")
+        if want and want != definition_hash("testbed", plan.testbed):
+            raise CwbpError(
+                f"{source}: plan {plan.job_id} was planned on another definition of testbed "
+                f"{plan.testbed!r} than the registry's; its margins cannot be remeasured"
+            )
+        if plan.testbed not in contexts:
+            obstacles = environment_obstacles(load_testbed(plan.testbed))
+            contexts[plan.testbed] = RobotContext.build(obstacles)
+        min_d, margin = plan_margins(plan, contexts[plan.testbed])
+        trials.append(
+            Trial(
+                config=config,
+                sequence=plan.sequence,
+                base_xy=(float(plan.initial_base_xy[0]), float(plan.initial_base_xy[1])),
+                feasible=bool(plan.feasibility.feasible),
+                reason=plan.feasibility.reason or "feasible",
+                solve_time=float(sum(plan.solve_times.values())),
+                stage_times=dict(plan.solve_times),
+                iterations=dict(plan.solver_iterations),
+                t=np.asarray(plan.t).tolist(),
+                min_distance=min_d.tolist(),
+                joint_margin=margin.tolist(),
+            )
+        )
+    for rec in read_failures(source):
+        spec = json.loads(rec["job_spec"])
+        trials.append(
+            _failed_trial(
+                (config, spec["sequence"], spec["initial_base_xy"]),
+                f"{rec['kind']}: {rec['message']}",
+            )
+        )
+    return config, trials
+
+
+def _write_trials(trials: list[Trial], out: Path) -> None:
+    tmp = out / "table1.json.tmp"
+    tmp.write_text(json.dumps([r.__dict__ for r in trials]))
+    tmp.replace(out / "table1.json")  # an interrupted write never truncates the record
+
+
+def write_tables(trials: list[Trial], out: Path) -> None:
+    """``out/table1.json`` (every trial), ``out/table1.md`` (every configuration and
+    sequence present, next to the paper's) and ``out/fig5_margins.png``."""
+    from cwbp_planner.pipeline import PIPELINE_CONFIGS  # Table I's row order
+
+    out.mkdir(parents=True, exist_ok=True)
+    _write_trials(trials, out)
+    all_configs = [c for c in PIPELINE_CONFIGS if any(t.config == c for t in trials)]
+    all_seqs = [s for s in list_sequences() if any(t.sequence == s for t in trials)]
+    table = markdown_table(trials, all_configs, all_seqs)
+    (out / "table1.md").write_text(f"{table}\n\n{timing_table(trials, all_configs)}\n")
+    margin_plot(trials, out / "fig5_margins.png")
+
+
 def cell(trials: list[Trial]) -> str:
     """A Table I cell: ``k/n (mean (std))`` over the successful trials' times [s]; "–"
     where nothing was run."""
@@ -131,6 +222,27 @@ def markdown_table(trials: list[Trial], configs: list[str], sequences: list[str]
         lines.append(f"| {c} (here) | " + " | ".join(row) + " |")
         paper = [PAPER_TABLE1.get(c, {}).get(s, "0/10") for s in sequences]
         lines.append(f"| {c} (paper) | " + " | ".join(paper) + " |")
+    return "\n".join(lines)
+
+
+def timing_table(trials: list[Trial], configs: list[str]) -> str:
+    """Per configuration, over all its trials (feasible or not, failed jobs left out of
+    the times): success, median, 90th percentile and largest solve time [s]: the planner
+    speed targets are on these, not on Table I's mean over successes."""
+    lines = [
+        "| pipeline | success | trials timed | median [s] | p90 [s] | max [s] |",
+        "|---|---|---|---|---|---|",
+    ]
+    for c in configs:
+        mine = [t for t in trials if t.config == c]
+        times = np.array([t.solve_time for t in mine if np.isfinite(t.solve_time)])
+        ok = sum(t.feasible for t in mine)
+        if len(times):
+            med, p90, top = np.median(times), np.percentile(times, 90), times.max()
+            stats = f"{med:.0f} | {p90:.0f} | {top:.0f}"
+        else:
+            stats = "– | – | –"
+        lines.append(f"| {c} | {ok}/{len(mine)} | {len(times)} | {stats} |")
     return "\n".join(lines)
 
 
@@ -271,9 +383,7 @@ def run_benchmark(
         results.append(trial)
         bar.update()
         bar.set_postfix(ok=sum(t.feasible for t in results), done=len(results))
-        tmp = out / "table1.json.tmp"
-        tmp.write_text(json.dumps([r.__dict__ for r in results]))
-        tmp.replace(out / "table1.json")  # an interrupted write never truncates the record
+        _write_trials(results, out)
 
     if workers > 1 and len(jobs) > 1:
         _run_in_processes(jobs, workers, record)
@@ -281,10 +391,5 @@ def run_benchmark(
         for j in jobs:
             record(_guarded_trial(run_trial, j))
     bar.close()
-    from cwbp_planner.pipeline import PIPELINE_CONFIGS  # Table I's row order
-
-    all_configs = [c for c in PIPELINE_CONFIGS if any(t.config == c for t in results)]
-    all_seqs = [s for s in list_sequences() if any(t.sequence == s for t in results)]
-    (out / "table1.md").write_text(markdown_table(results, all_configs, all_seqs) + "\n")
-    margin_plot(results, out / "fig5_margins.png")
+    write_tables(results, out)
     return results

@@ -296,3 +296,50 @@ def test_margin_plot_draws_the_full_pipelines_feasible_trials(tmp_path, monkeypa
     drawn.clear()
     benchmark.margin_plot([trials[2]], out)  # no full trial: the ablation's are drawn
     assert len(drawn) == 2
+
+
+def test_table1_from_a_dataset_keeps_its_verdicts_and_remeasures_its_margins(tmp_path):
+    # Two stored full-pipeline plans of cwbp-g1-v5 (one feasible, one 15.6 cm deep) and a
+    # job that left no plan: three trials, the margins recomputed from the knots agree
+    # with the planner's own check, the failed job is a failed trial with its message.
+    import dataclasses
+    import json
+
+    from cwbp_gym.dataset.reader import read_meta, read_plans
+    from cwbp_gym.dataset.writer import DatasetWriter
+
+    src = Path(__file__).resolve().parents[2] / "datasets" / "cwbp-g1-v5.h5"
+    _, plans = read_plans(src, sequence="hole_step_over")
+    deep = next(p for p in plans if p.feasibility.max_penetration > 0.1)
+    _, ok = read_plans(src, sequence="hole_step_on", feasible=True)
+    spec = json.loads(ok[0].job_spec)
+    failure = dict(
+        job_id="0" * 16,
+        job_spec=json.dumps({**spec, "initial_base_xy": [0.01, -0.02]}),
+        kind="crash",
+        message="worker exited with code -9",
+        attempts=3,
+    )
+    path = tmp_path / "two-v1.h5"
+    with DatasetWriter(path, dataclasses.replace(read_meta(src), name="two-v1")) as w:
+        w.add(deep)
+        w.add(ok[0])
+        w.add_failure(json.dumps(failure))
+    config, trials = benchmark.trials_from_dataset(path)
+    assert config == "full" and len(trials) == 3
+    by_xy = {t.base_xy: t for t in trials}
+    good = by_xy[tuple(float(v) for v in ok[0].initial_base_xy)]
+    bad = by_xy[tuple(float(v) for v in deep.initial_base_xy)]
+    crashed = by_xy[(0.01, -0.02)]
+    assert good.feasible and not bad.feasible and not crashed.feasible
+    assert "crash: worker exited" in crashed.reason and not np.isfinite(crashed.solve_time)
+    assert good.solve_time == pytest.approx(sum(ok[0].solve_times.values()))
+    assert good.iterations == dict(ok[0].solver_iterations)
+    assert -min(bad.min_distance) == pytest.approx(deep.feasibility.max_penetration, abs=1e-6)
+    assert min(good.min_distance) > -0.025  # within the accepted penetration
+    assert len(good.joint_margin) == len(ok[0].t) and min(good.joint_margin) > -1e-3
+    benchmark.write_tables(trials, tmp_path / "t1")
+    md = (tmp_path / "t1" / "table1.md").read_text()
+    # hole_step_on: the feasible plan and the crashed job; hole_step_over: the deep plan.
+    assert "| full (here) | 1/2 (" in md and " | 0/1 |" in md
+    assert "| full | 1/3 | 2 |" in md  # the crashed job has no time
