@@ -121,6 +121,8 @@ def stage3_problem(ctx, s3: Stage3Config, q0, phases, guide, obstacles) -> Stage
         nominal_weight=s3.ik_nominal_weight,
         pelvis_weight=s3.ik_pelvis_weight,
         pelvis_pitch_weight=s3.ik_pelvis_pitch_weight,
+        free_weight=s3.ik_free_weight,
+        best_start=s3.ik_key_starts == "best",
     )
     return Stage3Problem(
         phases=phases,

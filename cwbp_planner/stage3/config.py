@@ -152,6 +152,16 @@ class Stage3Config:
     #: That pull's weight on the pelvis's forward lean (pitch about the heading's lateral
     #: axis) [1/rad²] (None: ``ik_pelvis_weight``).
     ik_pelvis_pitch_weight: float | None = None
+    #: The reference keys' pull of the free frames (swinging feet, knees, palms) to their
+    #: guides [1/m²], and how a key chooses among its starts (`reference.key_posture`):
+    #: "first" — the chained start unless it breaks a held contact or a bound; "best" —
+    #: the least IK residual of all. On nine jobs the shipped keys leave a swinging foot
+    #: 21-61 cm from its guide somewhere (obstructed_right_step 24-56 cm; "best" with the
+    #: weight at 100: 13-19 cm; the Hole sequences 26-51 cm either way), while one IK from
+    #: standing under the guide holds every guide point within 8 cm
+    #: (docs/benchmark/ik_reference.md). Not judged on full plans yet: shipped as before.
+    ik_free_weight: float = 1.0
+    ik_key_starts: Literal["first", "best"] = "first"
     self_collision: bool = True
     environment_collision: bool = True
     #: Rows of the joint-limit constraint: "state" — joint position and velocity limits

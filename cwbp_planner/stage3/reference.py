@@ -355,6 +355,7 @@ def key_posture(
     *,
     tolerance: float = 0.01,
     pelvis_weight: float = 0.0,
+    best_start: bool = False,
     **kwargs,
 ) -> tuple[np.ndarray, float]:
     """`boundary_posture` warm-started from ``q_init``, then, while the posture leaves a
@@ -364,19 +365,30 @@ def key_posture(
     posture within ``tolerance`` is kept, else the one with the smallest violation. The
     chain of warm starts can end on a branch that cannot hold the next key: hole_step_on's
     key at 9 s, from the one at 8.5 s, left the landing foot 6.2 cm off with the left
-    thigh 12.5 cm into the sill; from standing, 2 mm and 0.3 cm."""
+    thigh 12.5 cm into the sill; from standing, 2 mm and 0.3 cm.
+
+    With ``best_start`` both starts are solved at each pelvis weight and the posture of
+    least IK residual within ``tolerance`` is kept: a chained key that holds its contacts
+    and bounds can still leave a swinging frame far from its guide (hole_step_over from
+    (−0.040, +0.046): the right foot 38 and 47 cm behind it at 8.0 and 8.5 s, from
+    standing 23 and 6 cm)."""
     col = kwargs.get("collisions")
     starts = (q_init, standing_under_guide(model, q_init, guide))
     weights = (pelvis_weight, 0.0) if pelvis_weight > 0 else (0.0,)
-    best = None
+    best, kept = None, None
     for w in weights:
         for start in starts:
             q, err = boundary_posture(model, start, contacts, guide, pelvis_weight=w, **kwargs)
             violation = _key_violation(model, q, contacts, col)
             if violation <= tolerance:
-                return q, err
+                if not best_start:
+                    return q, err
+                if kept is None or err < kept[1]:
+                    kept = (q, err)
             if best is None or violation < best[0]:
                 best = (violation, q, err)
+        if kept is not None:
+            return kept
     return best[1], best[2]
 
 
@@ -546,6 +558,8 @@ def schedule_reference(
     nominal_weight: float = 0.0,
     pelvis_weight: float = 0.0,
     pelvis_pitch_weight: float | None = None,
+    free_weight: float = 1.0,
+    best_start: bool = False,
 ) -> tuple[Callable[[float], np.ndarray], list[np.ndarray], float]:
     """IK reference of a contact schedule: key postures at every phase boundary (the
     contacts of both sides held, CoM over the shared feet) and at interior times of each
@@ -556,7 +570,9 @@ def schedule_reference(
     ``refine_rounds`` rounds then check each segment between keys at 4 interior times and,
     where the curve comes more than ``refine_tolerance`` [m] inside a bound, add a key
     posture (collision-aware IK) at its worst time: two collision-free keys 0.5 s apart
-    were joined through the other leg's shin by 9 cm (hole_step_on). Returns ``(x_ref(t),
+    were joined through the other leg's shin by 9 cm (hole_step_on). ``free_weight``
+    [1/m²]: the keys' pull of the free frames to their guides; ``best_start``: each key
+    the least-residual posture of its starts (`key_posture`). Returns ``(x_ref(t),
     postures, worst IK residual)``; the first posture is ``q0``.
     """
     weights = dict(
@@ -564,6 +580,7 @@ def schedule_reference(
         nominal_weight=nominal_weight,
         pelvis_weight=pelvis_weight,
         pelvis_pitch_weight=pelvis_pitch_weight,
+        free_weight=free_weight,
     )
     times, postures, worst = [0.0], [np.asarray(q0, dtype=float)], 0.0
     rest = [True]
@@ -579,6 +596,7 @@ def schedule_reference(
                 BoundaryContacts(held=held_now),
                 guide(t),
                 collisions=collisions(t) if collisions else None,
+                best_start=best_start,
                 **weights,
             )
             times.append(t), postures.append(q), rest.append(False)
@@ -598,6 +616,7 @@ def schedule_reference(
             BoundaryContacts(held=held, support=support),
             guide(end),
             collisions=collisions(end) if collisions else None,
+            best_start=best_start,
             **weights,
         )
         times.append(end), postures.append(q), rest.append(True)

@@ -178,3 +178,60 @@ def test_the_pelvis_pitch_weight_frees_only_the_lean_about_the_heading(yaw):
     assert np.abs(full).max() < 1e-3, full
     assert abs(free[0]) < 1e-3 and abs(free[2]) < 1e-3, free
     assert abs(free[1]) > 0.3, free
+
+
+def test_a_key_from_its_best_start_brings_a_stranded_swing_foot_to_its_guide():
+    # hole_step_over from (-0.0396, +0.0459): the chained key at 8.5 s holds its contacts
+    # and bounds with the right foot ~47 cm behind its guide (still behind the bulkhead);
+    # solved from its best start, that key has the foot near the guide and a lower IK
+    # residual, its contacts and bounds still held.
+    from cwbp_planner.pipeline.plan import stage3_inputs
+    from cwbp_planner.stage3.reference import (
+        BoundaryContacts,
+        _key_violation,
+        held_targets,
+        key_posture,
+        schedule_reference,
+    )
+    from cwbp_planner.stage3.testbed import ik_collisions
+
+    seq = load_sequence("hole_step_over")
+    tb = load_testbed(seq.testbed)
+    xy = np.array([-0.0396, 0.0459])
+    s3 = Stage3Config()
+    guide = build_guide(tb, seq, xy, PipelineConfig(stage3=s3))
+    q0, phases, obstacles = stage3_inputs(tb, seq, xy)
+    ctx = RobotContext.build(obstacles)
+    m, data = ctx.model, ctx.model.createData()
+    col = ik_collisions(ctx, s3, phases)
+    weights = dict(
+        com_weight_braced=s3.ik_com_weight_braced,
+        nominal_weight=s3.ik_nominal_weight,
+        pelvis_weight=s3.ik_pelvis_weight,
+    )
+    _, keys, _ = schedule_reference(
+        m, q0, phases, guide.positions, collisions=col, smooth=False, refine_rounds=0, **weights
+    )
+    times = [0.0]
+    for i, ph in enumerate(phases):  # the keys' times, as schedule_reference places them
+        start, n = sum(p.duration for p in phases[:i]), max(2, round(ph.duration / 0.5))
+        times += [start + ph.duration * j / n for j in range(1, n)] + [start + ph.duration]
+    k = int(np.argmin(np.abs(np.asarray(times) - 8.5)))
+    t, before = times[k], keys[k - 1]
+    contacts = BoundaryContacts(held=held_targets(phases[phase_index(phases, t)].contacts))
+    foot = m.getFrameId("right_foot")
+
+    def solved(best: bool):
+        q, err = key_posture(
+            m, before, contacts, guide.positions(t), collisions=col(t), best_start=best, **weights
+        )
+        pin.framesForwardKinematics(m, data, q)
+        off = np.linalg.norm(data.oMf[foot].translation - guide.positions(t)["right_foot"])
+        return q, err, off
+
+    q_first, err_first, off_first = solved(False)
+    q_best, err_best, off_best = solved(True)
+    assert np.allclose(q_first, keys[k])  # the shipped key, reproduced
+    assert off_first > 0.3 and off_best < 0.1, (off_first, off_best)
+    assert err_best < err_first
+    assert _key_violation(m, q_best, contacts, col(t)) <= 0.01
