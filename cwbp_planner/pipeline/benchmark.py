@@ -110,21 +110,16 @@ def run_trial(config: str, sequence: str, base_xy) -> Trial:
     )
 
 
-def plan_margins(plan, ctx=None) -> tuple[np.ndarray, np.ndarray]:
+def plan_margins(plan, ctx) -> tuple[np.ndarray, np.ndarray]:
     """Fig. 5's margins of a stored plan, as the feasibility check measures them: per knot
-    (T,), the smallest signed distance [m] over the robot's self and environment pairs and
-    the smallest joint-limit margin [rad]. ``ctx``: the plan testbed's `RobotContext`
-    (built when None)."""
-    from cwbp_planner.stage3 import RobotContext
+    (T,), the smallest signed distance [m] over the check's pairs and the smallest
+    joint-limit margin [rad]. ``ctx``: the `RobotContext` of the plan's testbed."""
     from cwbp_planner.stage3.collision_residual import pair_distances
-    from cwbp_planner.stage3.testbed import environment_obstacles
+    from cwbp_planner.stage3.feasibility import checked_pairs, joint_margins
 
-    ctx = ctx or RobotContext.build(environment_obstacles(load_testbed(plan.testbed)))
-    pairs = ctx.self_pairs + [pid for pid, _, _ in ctx.env_pairs]
+    pairs = checked_pairs(ctx)
     min_d = np.array([pair_distances(ctx, q, pairs).min() for q in plan.q])
-    lo, hi = ctx.model.lowerPositionLimit[7:], ctx.model.upperPositionLimit[7:]
-    qj = np.asarray(plan.q)[:, 7:]
-    return min_d, np.minimum(qj - lo, hi - qj).min(axis=1)
+    return min_d, joint_margins(ctx.model, plan.q)
 
 
 def trials_from_dataset(source) -> tuple[str, list[Trial]]:

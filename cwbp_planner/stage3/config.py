@@ -159,7 +159,7 @@ class Stage3Config:
     #: 21-61 cm from its guide somewhere (obstructed_right_step 24-56 cm; "best" with the
     #: weight at 100: 13-19 cm; the Hole sequences 26-51 cm either way), while one IK from
     #: standing under the guide holds every guide point within 8 cm
-    #: (docs/benchmark/ik_reference.md). Not judged on full plans yet: shipped as before.
+    #: (docs/benchmark/ik_reference.md). Off ("first", 1) until full plans judge them.
     ik_free_weight: float = 1.0
     ik_key_starts: Literal["first", "best"] = "first"
     self_collision: bool = True

@@ -144,6 +144,19 @@ def cone_violation(wrench: np.ndarray, rotation: np.ndarray, mu: float, foot: bo
     return float(worst)
 
 
+def checked_pairs(ctx: RobotContext) -> list[int]:
+    """Every pair id the check measures: the robot's self pairs and robot-obstacle pairs."""
+    return ctx.self_pairs + [pid for pid, _, _ in ctx.env_pairs]
+
+
+def joint_margins(model, q: np.ndarray) -> np.ndarray:
+    """Per row of ``q`` (T, nq): the smallest distance [rad] of a joint from its limits
+    (negative beyond one)."""
+    lo, hi = model.lowerPositionLimit[7:], model.upperPositionLimit[7:]
+    qj = np.asarray(q)[:, 7:]
+    return np.minimum(qj - lo, hi - qj).min(axis=1)
+
+
 def check_plan(
     ctx: RobotContext,
     problem: Stage3Problem,
@@ -186,11 +199,11 @@ def check_plan(
     pos_violation = float(max(0.0, (lo - qj).max(), (qj - hi).max()))
     vel_violation = float(max(0.0, (np.abs(xs[:, nq + 6 :]) - model.velocityLimit[6:]).max()))
     tau_violation = float(max(0.0, (np.abs(us) - ctx.effort).max())) if len(us) else 0.0
-    margin = np.minimum(qj - lo, hi - qj).min(axis=1)
+    margin = joint_margins(model, xs[:, :nq])
 
     # One distance query per knot serves the penetration and the held hands' depth.
     min_d = np.full(len(t), np.inf)
-    all_pairs = ctx.self_pairs + [pid for pid, _, _ in ctx.env_pairs]
+    all_pairs = checked_pairs(ctx)
     hands = {f: contact_primitives(f) for f in g1.PALM_FRAMES}
     hand_depth = 0.0
     if all_pairs:
