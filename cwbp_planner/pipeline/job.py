@@ -10,6 +10,7 @@ import numpy as np
 import pinocchio as pin
 
 from cwbp_gym.dataset import DatasetMeta, Plan
+from cwbp_gym.errors import PlanInfeasible
 from cwbp_gym.robot import g1
 from cwbp_gym.robot.layout import dataset_layout
 from cwbp_planner.build.jobs import JobSpec, PlannerDescription
@@ -29,11 +30,16 @@ def describe_planner(config: str = "full") -> PlannerDescription:
 
 def run_job(spec: JobSpec) -> Plan:
     """Plan one job spec with the whole configuration it carries (an unknown key in it is
-    a `CwbpError`)."""
+    a `CwbpError`). A job whose guides fail (no trajectory to store) raises
+    `PlanInfeasible` with the planner's reason, which the build records as the job's
+    failure."""
     cfg = PipelineConfig.from_dict(json.loads(spec.planner_config))
-    return plan(
+    result = plan(
         spec.testbed, spec.sequence, spec.initial_base_xy, spec.knee_style, cfg, spec=spec
-    ).plan
+    )
+    if result.report is None:
+        raise PlanInfeasible(result.plan.feasibility.reason)
+    return result.plan
 
 
 def dynamics_defect(plan: Plan, meta: DatasetMeta) -> float:

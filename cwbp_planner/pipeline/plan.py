@@ -123,6 +123,7 @@ def stage3_problem(ctx, s3: Stage3Config, q0, phases, guide, obstacles) -> Stage
         pelvis_pitch_weight=s3.ik_pelvis_pitch_weight,
         free_weight=s3.ik_free_weight,
         best_start=s3.ik_key_starts == "best",
+        method=s3.ik_method,
     )
     return Stage3Problem(
         phases=phases,

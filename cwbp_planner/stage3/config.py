@@ -162,6 +162,12 @@ class Stage3Config:
     #: (docs/benchmark/ik_reference.md). Off ("first", 1) until full plans judge them.
     ik_free_weight: float = 1.0
     ik_key_starts: Literal["first", "best"] = "first"
+    #: The reference IK's solver (`reference.solve_ik`): "dls", a damped Gauss-Newton loop
+    #: with joints clamped to their limits, or "trf", bounded nonlinear least squares
+    #: (scipy's trust-region reflective). From standing under the torso guide, the
+    #: tilted stairs' 9 s and 12 s keys (four contacts each) end 3.5-20.8 cm off their
+    #: contacts with "dls" (it stalls) and within 1.5 cm with "trf", 0.1 s each.
+    ik_method: Literal["dls", "trf"] = "dls"
     self_collision: bool = True
     environment_collision: bool = True
     #: Rows of the joint-limit constraint: "state" — joint position and velocity limits

@@ -20,6 +20,7 @@ from __future__ import annotations
 import itertools
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 import pinocchio as pin
@@ -91,6 +92,165 @@ def _collision_rows(model, data, col: IKCollisions, kept, objects, held: np.ndar
     return w * jac[on], w * np.minimum(d[on] - target[on], 0.0)
 
 
+def _task_rows(
+    model, data, q: np.ndarray, task: IKTask, ids, pelvis, *, exact: bool = False
+) -> tuple[list, list, float]:
+    """The rows ``(J (·, nv), e)`` of ``task`` at ``q`` (forward kinematics and joint
+    Jacobians in ``data``), and the squared error of its pull towards ``task.nominal``.
+    A rotation error ``log3(R R_target^T)`` has the Jacobian ``J_ω`` (exact at zero
+    error; the damped loop's) or, with ``exact``, ``Jlog3(M) M^T J_ω``."""
+
+    def rotation_rows(jac_w, m_err):
+        return pin.Jlog3(m_err) @ m_err.T @ jac_w if exact else jac_w
+
+    rows, errs = [], []
+    for f, p in task.positions.items():
+        w = np.sqrt(task.position_weights.get(f, 1.0))
+        jac = pin.getFrameJacobian(model, data, ids[f], pin.LOCAL_WORLD_ALIGNED)[:3]
+        rows.append(w * jac)
+        errs.append(w * (data.oMf[ids[f]].translation - np.asarray(p)))
+    for f, rot in task.rotations.items():
+        jac = pin.getFrameJacobian(model, data, ids[f], pin.LOCAL_WORLD_ALIGNED)[3:]
+        m_err = data.oMf[ids[f]].rotation @ np.asarray(rot).T
+        w = np.sqrt(task.rotation_weight)
+        rows.append(w * rotation_rows(jac, m_err))
+        errs.append(w * pin.log3(m_err))
+    for f, n in task.normals.items():
+        # d(R e_z)/dt = ω × R e_z: the axis error's Jacobian is −[R e_z]× J_ω.
+        jac = pin.getFrameJacobian(model, data, ids[f], pin.LOCAL_WORLD_ALIGNED)[3:]
+        z = data.oMf[ids[f]].rotation[:, 2]
+        w = np.sqrt(task.rotation_weight)
+        rows.append(-w * pin.skew(z) @ jac)
+        errs.append(w * (z - np.asarray(n)))
+    if task.pelvis_rotation is not None and task.pelvis_weight > 0:
+        jac = pin.getFrameJacobian(model, data, pelvis, pin.LOCAL_WORLD_ALIGNED)[3:]
+        lateral = task.pelvis_rotation[:, 1]
+        pitch = task.pelvis_pitch_weight
+        pitch = task.pelvis_weight if pitch is None else pitch
+        # √w on roll and heading, √w_pitch on the lean about the heading's lateral axis.
+        w = np.sqrt(task.pelvis_weight) * np.eye(3) + (
+            np.sqrt(pitch) - np.sqrt(task.pelvis_weight)
+        ) * np.outer(lateral, lateral)
+        m_err = data.oMf[pelvis].rotation @ task.pelvis_rotation.T
+        rows.append(w @ rotation_rows(jac, m_err))
+        errs.append(w @ pin.log3(m_err))
+    pull = 0.0  # the nominal rows' squared error, left out of the returned residual
+    if task.nominal is not None and task.nominal_weight > 0:
+        w = np.sqrt(task.nominal_weight)
+        rows.append(np.hstack([np.zeros((model.nv - 6, 6)), w * np.eye(model.nv - 6)]))
+        errs.append(w * (q[7:] - np.asarray(task.nominal)))
+        pull = float(errs[-1] @ errs[-1])
+    if task.com_xy is not None:
+        com = pin.centerOfMass(model, data, q)
+        jcom = pin.jacobianCenterOfMass(model, data, q)
+        w = np.sqrt(task.com_weight)
+        rows.append(w * jcom[:2])
+        errs.append(w * (com[:2] - task.com_xy))
+    return rows, errs, pull
+
+
+class TangentResidual:
+    """The residual of `solve_ik_trf` as a function of the tangent ``z`` (nv,) at
+    ``base`` (``q = base ⊕ z``): the task's rows (`_task_rows`) and, for the collision
+    pairs ``kept`` (positions in ``collisions.pair_ids``), ``√w min(d − bound − buffer,
+    0)``. ``evaluate(z)`` returns ``(e, ∂e/∂z, pull)`` (``pull``: the squared error of
+    the pull towards ``task.nominal``), the last evaluation cached."""
+
+    def __init__(self, model, base, task: IKTask, collisions: IKCollisions | None, kept):
+        self.model, self.base, self.task = model, np.asarray(base, dtype=float), task
+        self.data = model.createData()
+        frames = {*task.positions, *task.rotations, *task.normals}
+        self.ids = {f: model.getFrameId(f) for f in frames}
+        self.pelvis = model.getFrameId(g1.ROOT_BODY)
+        pairs = collisions is not None and len(kept) > 0
+        self.objects = collisions.objects(kept) if pairs else []
+        self.target = collisions.lower[kept] + collisions.buffer if pairs else None
+        self.weight = np.sqrt(collisions.weight) if pairs else 0.0
+        self._key, self._value = None, None
+
+    def evaluate(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        from cwbp_planner.stage3.collision_residual import distances_and_jacobians
+
+        key = np.asarray(z, dtype=float).tobytes()
+        if key != self._key:
+            model, data = self.model, self.data
+            q = pin.integrate(model, self.base, z)
+            pin.framesForwardKinematics(model, data, q)
+            pin.computeJointJacobians(model, data, q)
+            rows, errs, pull = _task_rows(
+                model, data, q, self.task, self.ids, self.pelvis, exact=True
+            )
+            if len(self.objects):
+                d, jd = distances_and_jacobians(model, data, self.objects)
+                on = d < self.target
+                errs.append(self.weight * np.minimum(d - self.target, 0.0))
+                rows.append(self.weight * jd * on[:, None])
+            tangent = pin.dIntegrate(model, self.base, z, pin.ArgumentPosition.ARG1)
+            self._key = key
+            self._value = (np.concatenate(errs), np.vstack(rows) @ tangent, pull)
+        return self._value
+
+
+def solve_ik_trf(
+    model,
+    q_init: np.ndarray,
+    task: IKTask,
+    *,
+    evaluations: int = 100,
+    collisions: IKCollisions | None = None,
+    rounds: int = 3,
+) -> tuple[np.ndarray, float]:
+    """IK as bounded nonlinear least squares (scipy's trust-region reflective solver) of
+    `TangentResidual` from ``q_init``, the joints within their limits as box bounds on
+    the tangent. The collision pairs are those that start within ``collisions.screen``
+    of their bound; a pair the solve carried below its bound from beyond the screen is
+    added and the solve repeated from there, up to ``rounds`` times. Returns ``(q (nq,),
+    residual norm)`` without the pull towards ``task.nominal``, as `solve_ik`. The
+    damped loop stalls where this converges: the tilted stairs' 9 s key (four contacts,
+    no collisions), from standing under the torso guide, 15-28 cm off against 0.0 cm."""
+    from scipy.optimize import least_squares
+
+    from cwbp_planner.stage3.collision_residual import distances_and_jacobians
+
+    lo, hi = model.lowerPositionLimit[7:], model.upperPositionLimit[7:]
+    pairs = collisions is not None and len(collisions.pair_ids) > 0
+    data = model.createData()
+
+    def clearance(q):  # d − bound of every pair of ``collisions``
+        pin.framesForwardKinematics(model, data, q)
+        pin.computeJointJacobians(model, data, q)
+        every = collisions.objects(np.arange(len(collisions.pair_ids)))
+        return distances_and_jacobians(model, data, every, jacobians=False)[0] - collisions.lower
+
+    q = np.array(q_init, dtype=float)
+    q[7:] = np.clip(q[7:], lo, hi)
+    kept = np.flatnonzero(clearance(q) < collisions.screen) if pairs else np.zeros(0, int)
+    for _ in range(rounds):
+        residual = TangentResidual(model, q, task, collisions, kept)
+        room = np.full(6, np.inf)
+        sol = least_squares(
+            lambda z, r=residual: r.evaluate(z)[0],
+            np.zeros(model.nv),
+            jac=lambda z, r=residual: r.evaluate(z)[1],
+            bounds=(np.concatenate([-room, lo - q[7:]]), np.concatenate([room, hi - q[7:]])),
+            method="trf",
+            max_nfev=evaluations,
+            ftol=1e-10,
+            xtol=1e-10,
+            gtol=1e-10,
+        )
+        err, _, pull = residual.evaluate(sol.x)
+        q = pin.integrate(model, q, sol.x)
+        q[7:] = np.clip(q[7:], lo, hi)
+        if not pairs:
+            break
+        missed = np.setdiff1d(np.flatnonzero(clearance(q) < collisions.buffer), kept)
+        if not len(missed):
+            break
+        kept = np.union1d(kept, missed)
+    return q, float(np.sqrt(max(float(err @ err) - pull, 0.0)))
+
+
 def solve_ik(
     model,
     q_init: np.ndarray,
@@ -101,9 +261,11 @@ def solve_ik(
     posture_weight: float = 1e-2,
     tol: float = 1e-6,
     collisions: IKCollisions | None = None,
+    method: Literal["dls", "trf"] = "dls",
 ) -> tuple[np.ndarray, float]:
-    """Damped least-squares IK within joint limits. Returns ``(q (nq,), residual norm)``
-    (the task's rows but the pull towards ``task.nominal``).
+    """IK within joint limits. Returns ``(q (nq,), residual norm)`` (the task's rows but
+    the pull towards ``task.nominal``). ``method="trf"``: `solve_ik_trf` (``iterations``
+    is its evaluation budget); else the damped least-squares loop below.
 
     Each iteration solves ``min Σ w_i ‖J_i dq + e_i‖² + posture_weight ‖dq_joints‖²
     + damping ‖dq‖²`` and clamps joints to their limits; with ``collisions``, the pairs
@@ -112,6 +274,8 @@ def solve_ik(
     counts as an iteration). Stops when the residual falls below ``tol`` or by less than
     1e-4 (relative) in an accepted step; returns the best accepted iterate.
     """
+    if method == "trf":
+        return solve_ik_trf(model, q_init, task, evaluations=iterations, collisions=collisions)
     data = model.createData()
     q = q_init.copy()
     lo, hi = model.lowerPositionLimit, model.upperPositionLimit
@@ -139,47 +303,9 @@ def solve_ik(
                 jr, er = _collision_rows(model, data, collisions, kept, objects, held)
                 rows.append(jr)
                 errs.append(er)
-        for f, p in task.positions.items():
-            w = np.sqrt(task.position_weights.get(f, 1.0))
-            jac = pin.getFrameJacobian(model, data, ids[f], pin.LOCAL_WORLD_ALIGNED)[:3]
-            rows.append(w * jac)
-            errs.append(w * (data.oMf[ids[f]].translation - np.asarray(p)))
-        for f, rot in task.rotations.items():
-            jac = pin.getFrameJacobian(model, data, ids[f], pin.LOCAL_WORLD_ALIGNED)[3:]
-            err = pin.log3(data.oMf[ids[f]].rotation @ np.asarray(rot).T)
-            w = np.sqrt(task.rotation_weight)
-            rows.append(w * jac)
-            errs.append(w * err)
-        for f, n in task.normals.items():
-            # d(R e_z)/dt = ω × R e_z: the axis error's Jacobian is −[R e_z]× J_ω.
-            jac = pin.getFrameJacobian(model, data, ids[f], pin.LOCAL_WORLD_ALIGNED)[3:]
-            z = data.oMf[ids[f]].rotation[:, 2]
-            w = np.sqrt(task.rotation_weight)
-            rows.append(-w * pin.skew(z) @ jac)
-            errs.append(w * (z - np.asarray(n)))
-        if task.pelvis_rotation is not None and task.pelvis_weight > 0:
-            jac = pin.getFrameJacobian(model, data, pelvis, pin.LOCAL_WORLD_ALIGNED)[3:]
-            lateral = task.pelvis_rotation[:, 1]
-            pitch = task.pelvis_pitch_weight
-            pitch = task.pelvis_weight if pitch is None else pitch
-            # √w on roll and heading, √w_pitch on the lean about the heading's lateral axis.
-            w = np.sqrt(task.pelvis_weight) * np.eye(3) + (
-                np.sqrt(pitch) - np.sqrt(task.pelvis_weight)
-            ) * np.outer(lateral, lateral)
-            rows.append(w @ jac)
-            errs.append(w @ pin.log3(data.oMf[pelvis].rotation @ task.pelvis_rotation.T))
-        pull = 0.0  # the nominal rows' squared error, left out of the returned residual
-        if task.nominal is not None and task.nominal_weight > 0:
-            w = np.sqrt(task.nominal_weight)
-            rows.append(np.hstack([np.zeros((model.nv - 6, 6)), w * np.eye(model.nv - 6)]))
-            errs.append(w * (q[7:] - np.asarray(task.nominal)))
-            pull = float(errs[-1] @ errs[-1])
-        if task.com_xy is not None:
-            com = pin.centerOfMass(model, data, q)
-            jcom = pin.jacobianCenterOfMass(model, data, q)
-            w = np.sqrt(task.com_weight)
-            rows.append(w * jcom[:2])
-            errs.append(w * (com[:2] - task.com_xy))
+        task_rows, task_errs, pull = _task_rows(model, data, q, task, ids, pelvis)
+        rows += task_rows
+        errs += task_errs
         jac, err = np.vstack(rows), np.concatenate(errs)
         err_norm = float(np.linalg.norm(err))
         rows_set = (it // 20, int(held.sum()))  # which collision rows the residual has
@@ -290,6 +416,7 @@ def boundary_posture(
     pelvis_weight: float = 0.0,
     pelvis_pitch_weight: float | None = None,
     collisions: IKCollisions | None = None,
+    method: Literal["dls", "trf"] = "dls",
 ) -> tuple[np.ndarray, float]:
     """IK posture at a phase boundary: held frames on target (feet at their surface's
     orientation, palms' normals along theirs), free frames at the guide, CoM over the
@@ -325,7 +452,7 @@ def boundary_posture(
         pelvis_weight=pelvis_weight,
         pelvis_pitch_weight=pelvis_pitch_weight,
     )
-    return solve_ik(model, q_init, task, collisions=collisions)
+    return solve_ik(model, q_init, task, collisions=collisions, method=method)
 
 
 def standing_under_guide(model, q: np.ndarray, guide: Mapping[str, np.ndarray]) -> np.ndarray:
@@ -484,6 +611,7 @@ def contact_projected(
     collisions: Callable[[float], IKCollisions] | None = None,
     collision_tolerance: float = 5e-3,
     keys: tuple[Sequence[float], Sequence[np.ndarray]] | None = None,
+    method: Literal["dls", "trf"] = "dls",
 ) -> Callable[[float], np.ndarray]:
     """``reference`` with each posture moved onto the contacts of its phase: between two
     keys that hold a contact, an interpolation that also turns the base moves the
@@ -527,12 +655,16 @@ def contact_projected(
                 nominal=x[7:nq].copy(),
                 nominal_weight=interpolation_weight,
             )
-            q, _ = solve_ik(model, x[:nq], task, iterations=iterations, collisions=col)
+            q, _ = solve_ik(
+                model, x[:nq], task, iterations=iterations, collisions=col, method=method
+            )
             violation = _posture_violation(model, data, q, held, col)
             if keys is not None and violation > max(tolerance, collision_tolerance):
                 i = _segment(keys[0], t)
                 for start in (keys[1][i], keys[1][i + 1]):
-                    retry, _ = solve_ik(model, start, task, iterations=iterations, collisions=col)
+                    retry, _ = solve_ik(
+                        model, start, task, iterations=iterations, collisions=col, method=method
+                    )
                     retry_violation = _posture_violation(model, data, retry, held, col)
                     if retry_violation < violation:
                         q, violation = retry, retry_violation
@@ -560,6 +692,7 @@ def schedule_reference(
     pelvis_pitch_weight: float | None = None,
     free_weight: float = 1.0,
     best_start: bool = False,
+    method: Literal["dls", "trf"] = "dls",
 ) -> tuple[Callable[[float], np.ndarray], list[np.ndarray], float]:
     """IK reference of a contact schedule: key postures at every phase boundary (the
     contacts of both sides held, CoM over the shared feet) and at interior times of each
@@ -572,7 +705,8 @@ def schedule_reference(
     posture (collision-aware IK) at its worst time: two collision-free keys 0.5 s apart
     were joined through the other leg's shin by 9 cm (hole_step_on). ``free_weight``
     [1/m²]: the keys' pull of the free frames to their guides; ``best_start``: each key
-    the least-residual posture of its starts (`key_posture`). Returns ``(x_ref(t),
+    the least-residual posture of its starts (`key_posture`); ``method``: every IK's
+    solver (`solve_ik`). Returns ``(x_ref(t),
     postures, worst IK residual)``; the first posture is ``q0``.
     """
     weights = dict(
@@ -581,6 +715,7 @@ def schedule_reference(
         pelvis_weight=pelvis_weight,
         pelvis_pitch_weight=pelvis_pitch_weight,
         free_weight=free_weight,
+        method=method,
     )
     times, postures, worst = [0.0], [np.asarray(q0, dtype=float)], 0.0
     rest = [True]
@@ -637,7 +772,7 @@ def schedule_reference(
             worst = max(worst, err)
     reference = interpolated_reference(model, np.asarray(times), postures, rest=rest, smooth=smooth)
     projected = contact_projected(
-        model, reference, phases, collisions=collisions, keys=(times, postures)
+        model, reference, phases, collisions=collisions, keys=(times, postures), method=method
     )
     return projected, postures, worst
 

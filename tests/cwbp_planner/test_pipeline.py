@@ -343,3 +343,42 @@ def test_table1_from_a_dataset_keeps_its_verdicts_and_remeasures_its_margins(tmp
     # hole_step_on: the feasible plan and the crashed job; hole_step_over: the deep plan.
     assert "| full (here) | 1/2 (" in md and " | 0/1 |" in md
     assert "| full | 1/3 | 2 |" in md  # the crashed job has no time
+
+
+def test_a_job_whose_guides_fail_is_recorded_with_the_planners_reason(tmp_path):
+    """The build stores no trajectory for a job whose guides failed; its failure record
+    carries the planner's reason, not a dataset schema error."""
+    import importlib
+
+    from cwbp_gym.errors import PlanInfeasible
+    from cwbp_planner.build.driver import build_dataset, build_meta
+    from cwbp_planner.build.executors import SerialExecutor
+    from cwbp_planner.build.jobs import expand_jobs, registry_targets
+    from cwbp_planner.pipeline.job import describe_planner
+
+    plan_module = importlib.import_module("cwbp_planner.pipeline.plan")
+    targets = [t for t in registry_targets() if t.sequence == "obstructed_right_step"]
+    desc = describe_planner("full")
+    (spec,) = expand_jobs(targets, trials=1, planner_config=desc.planner_config)
+
+    def no_guide(*_):
+        raise PlanInfeasible("[stage1] IPOPT: Infeasible_Problem_Detected")
+
+    out = tmp_path / "cwbp-test-v1.h5"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(plan_module, "build_guide", no_guide)
+        report = build_dataset(
+            specs=[spec],
+            out=out,
+            job_fn="cwbp_planner.pipeline.job:run_job",
+            executor=SerialExecutor(),
+            meta=build_meta(desc, targets, "cwbp-test-v1"),
+            progress=False,
+        )
+    assert (report.ok, report.failed) == (0, 1)
+    from cwbp_gym.dataset.reader import read_failures
+
+    (record,) = read_failures(out)
+    assert record["job_id"] == spec.job_id and record["kind"] == "error"
+    assert "Infeasible_Problem_Detected" in record["message"]
+    assert "schema" not in record["message"]

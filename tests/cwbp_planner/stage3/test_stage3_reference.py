@@ -235,3 +235,90 @@ def test_a_key_from_its_best_start_brings_a_stranded_swing_foot_to_its_guide():
     assert off_first > 0.3 and off_best < 0.1, (off_first, off_best)
     assert err_best < err_first
     assert _key_violation(m, q_best, contacts, col(t)) <= 0.01
+
+
+def test_the_trf_residual_jacobian_matches_finite_differences(hole_step_on):
+    # Every row kind of the IK task (held positions, foot rotations, palm normals, pelvis
+    # pull, nominal pull, CoM) and the collision hinge rows, differentiated along the
+    # tangent at a posture away from the base (base and joints moved).
+    from cwbp_planner.stage3.reference import IKTask, TangentResidual, held_targets
+    from cwbp_planner.stage3.testbed import ik_collisions
+
+    ctx, problem, _ = hole_step_on
+    m = ctx.model
+    t = 4.5  # left foot and both palms held; the right foot swings
+    base = np.asarray(problem.state_reference(t))[: m.nq]
+    held = held_targets(problem.phases[phase_index(problem.phases, t)].contacts)
+    task = IKTask(
+        positions={**{f: p + 0.03 for f, (p, _) in held.items()}, "right_foot": base[:3]},
+        position_weights={f: 1e4 for f in held},
+        rotations={f: r for f, (_, r) in held.items() if f in g1.FOOT_FRAMES},
+        normals={f: r[:, 2] for f, (_, r) in held.items() if f in g1.PALM_FRAMES},
+        com_xy=base[:2] + 0.05,
+        nominal=g1.standing_joint_positions(),
+        nominal_weight=0.5,
+        pelvis_rotation=pin.utils.rpyToMatrix(0.0, 0.0, 0.3),
+        pelvis_weight=30.0,
+        pelvis_pitch_weight=3.0,
+    )
+    col = ik_collisions(ctx, Stage3Config(), problem.phases)(t)
+    residual = TangentResidual(m, base, task, col, np.arange(len(col.pair_ids)))
+    z = np.random.default_rng(3).normal(0.0, 0.05, m.nv)
+    _, jac, _ = residual.evaluate(z)
+    assert np.count_nonzero(np.abs(jac[-len(col.pair_ids) :]).sum(axis=1)) > 0  # a pair binds
+    eps, fd = 1e-6, np.zeros_like(jac)
+    for i in range(m.nv):
+        step = np.zeros(m.nv)
+        step[i] = eps
+        fd[:, i] = (residual.evaluate(z + step)[0] - residual.evaluate(z - step)[0]) / (2 * eps)
+    scale = np.abs(jac).max(axis=1, keepdims=True) + 1.0
+    assert np.abs((fd - jac) / scale).max() < 1e-4
+
+
+def test_trf_holds_the_four_contacts_of_the_tilted_stairs_9s_key():
+    # At 9 s the left foot (left step), right foot (right step) and both palms (walls)
+    # are held at once. From standing under the torso guide the damped loop stalls with
+    # contacts 3.5-12.9 cm off; the trust-region solve holds each within 1.5 cm, its
+    # joints within their limits and every pair within 2 cm of its bound (the contacts
+    # outweigh the bounds).
+    from cwbp_planner.pipeline.plan import stage3_inputs
+    from cwbp_planner.stage3.reference import (
+        BoundaryContacts,
+        _clearance,
+        boundary_posture,
+        held_targets,
+        standing_under_guide,
+    )
+    from cwbp_planner.stage3.testbed import ik_collisions
+
+    seq = load_sequence("tilted_stairs_opposing_hand_foot")
+    tb = load_testbed(seq.testbed)
+    xy = np.asarray(tb.start.base_xy, float)
+    s3 = Stage3Config()
+    guide = build_guide(tb, seq, xy, PipelineConfig(stage3=s3))
+    q0, phases, obstacles = stage3_inputs(tb, seq, xy)
+    ctx = RobotContext.build(obstacles)
+    m, data = ctx.model, ctx.model.createData()
+    t = 9.0
+    held = {**held_targets(phases[2].contacts), **held_targets(phases[3].contacts)}
+    assert len(held) == 4
+    col = ik_collisions(ctx, s3, phases)(t)
+    start = standing_under_guide(m, q0, guide.positions(t))
+    q, _ = boundary_posture(
+        m,
+        start,
+        BoundaryContacts(held=held, support=()),
+        guide.positions(t),
+        com_weight_braced=s3.ik_com_weight_braced,
+        nominal_weight=s3.ik_nominal_weight,
+        pelvis_weight=s3.ik_pelvis_weight,
+        collisions=col,
+        method="trf",
+    )
+    pin.framesForwardKinematics(m, data, q)
+    offsets = {
+        f: np.linalg.norm(data.oMf[m.getFrameId(f)].translation - p) for f, (p, _) in held.items()
+    }
+    assert max(offsets.values()) < 0.015, offsets
+    assert np.all(q[7:] >= m.lowerPositionLimit[7:]) and np.all(q[7:] <= m.upperPositionLimit[7:])
+    assert _clearance(m, data, col, q) > -0.02
