@@ -155,19 +155,21 @@ class Stage3Config:
     #: The reference keys' pull of the free frames (swinging feet, knees, palms) to their
     #: guides [1/m²], and how a key chooses among its starts (`reference.key_posture`):
     #: "first" — the chained start unless it breaks a held contact or a bound; "best" —
-    #: the least IK residual of all. On nine jobs the shipped keys leave a swinging foot
-    #: 21-61 cm from its guide somewhere (obstructed_right_step 24-56 cm; "best" with the
-    #: weight at 100: 13-19 cm; the Hole sequences 26-51 cm either way), while one IK from
-    #: standing under the guide holds every guide point within 8 cm
-    #: (docs/benchmark/ik_reference.md). Off ("first", 1) until full plans judge them.
+    #: the least IK residual of all. Weight 10 with ``ik_method="trf"`` on trials 0-3 of
+    #: every sequence: 10 of 20 plans feasible ("dls", weight 1: 4), but
+    #: obstructed_left_step 0 of 4 ("dls": 3; "trf" at weight 1: 3). "best" makes the
+    #: reference jump between branches (a foot at up to 20 m/s between knots).
+    #: docs/benchmark/ik_reference.md.
     ik_free_weight: float = 1.0
     ik_key_starts: Literal["first", "best"] = "first"
-    #: The reference IK's solver (`reference.solve_ik`): "dls", a damped Gauss-Newton loop
-    #: with joints clamped to their limits, or "trf", bounded nonlinear least squares
-    #: (scipy's trust-region reflective). From standing under the torso guide, the
-    #: tilted stairs' 9 s and 12 s keys (four contacts each) end 3.5-20.8 cm off their
-    #: contacts with "dls" (it stalls) and within 1.5 cm with "trf", 0.1 s each.
-    ik_method: Literal["dls", "trf"] = "dls"
+    #: The reference IK's solver (`reference.solve_ik`): "trf", bounded nonlinear least
+    #: squares (scipy's trust-region reflective, `reference.solve_ik_trf`), or "dls", a
+    #: damped Gauss-Newton loop with joints clamped to their limits. From standing under
+    #: the torso guide the tilted stairs' 9 s and 12 s keys (four contacts each) end
+    #: 3.5-20.8 cm off their contacts with "dls", which stalls, and within 1.5 cm with
+    #: "trf" (0.1-0.3 s a key). Full plans (docs/benchmark/ik_reference.md): with "trf"
+    #: 6 of 7 jobs of the `cwbp-g1-v6` build feasible, 3 of them with "dls".
+    ik_method: Literal["dls", "trf"] = "trf"
     self_collision: bool = True
     environment_collision: bool = True
     #: Rows of the joint-limit constraint: "state" — joint position and velocity limits

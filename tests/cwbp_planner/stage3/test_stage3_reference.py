@@ -22,11 +22,13 @@ from cwbp_planner.stage3.problem import phase_index  # noqa: E402
 from cwbp_planner.stage3.testbed import environment_obstacles, stage3_phases  # noqa: E402
 
 
-def _reference(sequence: str, nominal_weight: float, pelvis_weight: float | None = None):
+def _reference(
+    sequence: str, nominal_weight: float, pelvis_weight: float | None = None, method: str = "trf"
+):
     seq = load_sequence(sequence)
     tb = load_testbed(seq.testbed)
     xy = np.asarray(tb.start.base_xy, float)
-    s3 = dataclasses.replace(Stage3Config(), ik_nominal_weight=nominal_weight)
+    s3 = dataclasses.replace(Stage3Config(), ik_nominal_weight=nominal_weight, ik_method=method)
     if pelvis_weight is not None:
         s3 = dataclasses.replace(s3, ik_pelvis_weight=pelvis_weight)
     guide = build_guide(tb, seq, xy, PipelineConfig(stage3=s3))
@@ -55,6 +57,12 @@ def _deepest_below_bound(ctx, problem, times) -> float:
 @pytest.fixture(scope="module")
 def hole_step_on():
     return _reference("hole_step_on", Stage3Config().ik_nominal_weight)
+
+
+@pytest.fixture(scope="module")
+def hole_step_on_dls():
+    """The reference of the damped least-squares IK (``ik_method="dls"``)."""
+    return _reference("hole_step_on", Stage3Config().ik_nominal_weight, method="dls")
 
 
 def test_every_knot_holds_its_phases_contacts(hole_step_on):
@@ -94,7 +102,7 @@ def test_every_knot_keeps_its_collision_bounds(hole_step_on):
 
 
 @pytest.mark.parametrize("iterations", [20, 21])
-def test_collision_rows_do_not_cycle(hole_step_on, iterations):
+def test_collision_rows_do_not_cycle(hole_step_on_dls, iterations):
     # A posture drawn (1/rad²) towards one whose right hand is 6.7 cm inside its wall
     # ends outside it whatever the iteration count: with rows only for the pairs below
     # their bound, each full step pushed the hand out, dropped its row, and the next
@@ -103,7 +111,7 @@ def test_collision_rows_do_not_cycle(hole_step_on, iterations):
     from cwbp_planner.stage3.reference import IKTask, held_targets, solve_ik
     from cwbp_planner.stage3.testbed import ik_collisions
 
-    ctx, problem, _ = hole_step_on
+    ctx, problem, _ = hole_step_on_dls
     m = ctx.model
     t = 2.8  # the feet held; the right palm reaches for its jamb at 3 s
     col = ik_collisions(ctx, Stage3Config(), problem.phases)(t)
