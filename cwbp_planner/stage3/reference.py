@@ -210,17 +210,15 @@ def solve_ik_trf(
     no collisions), from standing under the torso guide, 15-28 cm off against 0.0 cm."""
     from scipy.optimize import least_squares
 
-    from cwbp_planner.stage3.collision_residual import distances_and_jacobians
+    from cwbp_planner.stage3.collision_residual import signed_distances
 
     lo, hi = model.lowerPositionLimit[7:], model.upperPositionLimit[7:]
     pairs = collisions is not None and len(collisions.pair_ids) > 0
     data = model.createData()
 
     def clearance(q):  # d − bound of every pair of ``collisions``
-        pin.framesForwardKinematics(model, data, q)
-        pin.computeJointJacobians(model, data, q)
-        every = collisions.objects(np.arange(len(collisions.pair_ids)))
-        return distances_and_jacobians(model, data, every, jacobians=False)[0] - collisions.lower
+        d = signed_distances(model, data, collisions.geometry, q, collisions.pair_ids)
+        return d - collisions.lower
 
     q = np.array(q_init, dtype=float)
     q[7:] = np.clip(q[7:], lo, hi)
