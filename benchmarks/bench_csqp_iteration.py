@@ -56,7 +56,7 @@ def main() -> None:
     xy = np.asarray(tb.start.base_xy, float)
     q0, _ = start_pose(tb, xy)
     obstacles = environment_obstacles(tb)
-    ctx = RobotContext.build(obstacles)
+    ctx = RobotContext.build(obstacles, tb.joint_limits)
     phases = stage3_phases(tb, seq, np.zeros(3))
     problem = stage3_problem(ctx, cfg.stage3, q0, phases, build_guide(tb, seq, xy, cfg), obstacles)
     ts = problem.knot_times(cfg.stage3.dt)

@@ -40,7 +40,7 @@ def reference_quality(sequence: str, s3: Stage3Config) -> dict[str, float]:
     q0, _ = start_pose(tb, xy)
     phases = stage3_phases(tb, seq, np.zeros(3))
     obstacles = environment_obstacles(tb)
-    ctx = RobotContext.build(obstacles)
+    ctx = RobotContext.build(obstacles, tb.joint_limits)
     start = time.perf_counter()
     problem = stage3_problem(ctx, s3, q0, phases, guide, obstacles)
     m, data = ctx.model, ctx.model.createData()

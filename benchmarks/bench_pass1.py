@@ -66,7 +66,7 @@ def setup(sequence: str, xy: np.ndarray, s3: Stage3Config, guide=None):
     if guide is None:
         guide = build_guide(tb, seq, xy, dataclasses.replace(pipeline_config("full"), stage3=s3))
     q0, phases, obstacles = stage3_inputs(tb, seq, xy)
-    ctx = RobotContext.build(obstacles)
+    ctx = RobotContext.build(obstacles, tb.joint_limits)
     return ctx, stage3_problem(ctx, s3, q0, phases, guide, obstacles), guide
 
 

@@ -44,7 +44,7 @@ def _problem(sequence: str):
     q0, _ = start_pose(tb, base_xy)
     phases = stage3_phases(tb, seq, np.zeros(3))
     obstacles = environment_obstacles(tb)
-    ctx = RobotContext.build(obstacles)
+    ctx = RobotContext.build(obstacles, tb.joint_limits)
     return stage3_problem(ctx, cfg.stage3, q0, phases, guide, obstacles), cfg.stage3, ctx
 
 

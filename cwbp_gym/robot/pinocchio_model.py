@@ -8,6 +8,7 @@ coal primitives with its self-collision pairs (Stage 3 / colmpc use it).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -59,6 +60,19 @@ def build_pinocchio_model(locked: tuple[str, ...] = g1.DEFAULT_LOCKED_JOINTS) ->
             )
         )
     return model
+
+
+def set_joint_limits(model: Any, limits: Mapping[str, tuple[float, float]]) -> None:
+    """Replace the position limits [rad] of the named joints of ``model`` in place (a
+    testbed's overrides of the URDF's, e.g. the tilted stairs' ankle roll widened to
+    ±36°); joints ``model`` does not have (locked ones) are skipped, as in the MuJoCo
+    scene, so both engines plan and simulate with the same limits."""
+    for name, (lo, hi) in limits.items():
+        if not model.existJointName(name):
+            continue
+        iq = model.joints[model.getJointId(name)].idx_q
+        model.lowerPositionLimit[iq] = lo
+        model.upperPositionLimit[iq] = hi
 
 
 def _segment_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:

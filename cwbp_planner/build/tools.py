@@ -3,7 +3,7 @@
 `validate` re-checks a file from its stored arrays: schema and checksums, shapes and
 finiteness, unit quaternions and normals, unilateral forces, inactive contacts carrying
 no force, and the stored feasibility metrics against values recomputed from the arrays
-(joint limits, torque limits, friction cones with μ from the
+(joint limits with the testbed's overrides, torque limits, friction cones with μ from the
 registry's contact sequence, and the dynamics defect through a robot-model hook).
 """
 
@@ -59,8 +59,8 @@ class ValidationReport:
 def recompute(plan: Plan, meta: DatasetMeta) -> dict[str, float]:
     """Metrics recomputable from the arrays alone; a key is absent when its data is."""
     lay, out = meta.layout, {}
-    if lay.joint_position_limits is not None:
-        lim = np.asarray(lay.joint_position_limits)  # (nu, 2) [rad]
+    lim = _joint_limits(plan, meta)
+    if lim is not None:
         qj = plan.q[:, 7:]
         out["joint_limit_violation"] = float(
             max(0.0, (qj - lim[:, 1]).max(), (lim[:, 0] - qj).max())
@@ -73,6 +73,45 @@ def recompute(plan: Plan, meta: DatasetMeta) -> dict[str, float]:
     if cones is not None and plan.contact_forces is not None:
         out["friction_cone_violation"] = _cone_violation(plan, cones)
     return out
+
+
+def _joint_limits(plan: Plan, meta: DatasetMeta) -> np.ndarray | None:
+    """(nu, 2) position limits [rad] the plan was made with: the layout's, with its
+    testbed's overrides (`Testbed.joint_limits`, e.g. the tilted stairs' ankle roll) from
+    the registry. None without layout limits, or when the registry's testbed has overrides
+    but is not the definition the plan was made on (its hash differs): the limits it was
+    planned with are then unknown."""
+    lay = meta.layout
+    if lay.joint_position_limits is None:
+        return None
+    lim = np.array(lay.joint_position_limits, dtype=float)
+    try:
+        want = json.loads(plan.job_spec).get("testbed_hash")
+    except ValueError:
+        want = None
+    known = _registry_joint_limits(plan.testbed)
+    if known is None:  # not in the registry: the layout's limits
+        return lim
+    overrides, definition = known
+    if overrides and want and want != definition:
+        return None
+    for name, (lo, hi) in overrides.items():
+        if name in lay.joint_names:
+            lim[lay.joint_names.index(name)] = lo, hi
+    return lim
+
+
+@lru_cache(maxsize=16)
+def _registry_joint_limits(testbed: str) -> tuple[dict[str, tuple[float, float]], str] | None:
+    """The registry testbed's joint-limit overrides {joint: (lo, hi)} [rad] and its
+    definition hash, or None when the registry has no such testbed."""
+    from cwbp_gym.registry import load_testbed
+
+    try:
+        tb = load_testbed(testbed)
+    except CwbpError:
+        return None
+    return dict(tb.joint_limits), tb.definition_hash
 
 
 def _sequence_contacts(plan: Plan) -> Contacts | None:
@@ -170,6 +209,11 @@ def validate(path: str | Path, *, dynamics_hook: str | None = None) -> Validatio
         hook = _hook(dynamics_hook, report)
         for plan in iter_plans(path):
             report.n_plans += 1
+            if _joint_limits(plan, meta) is None and meta.layout.joint_position_limits:
+                report.notes.append(
+                    f"plan {plan.job_id}: joint limits not rechecked: the registry's "
+                    f"testbed {plan.testbed!r} is not the one it was planned on"
+                )
             if plan.contact_forces is not None and _sequence_contacts(plan) is None:
                 report.notes.append(
                     f"plan {plan.job_id}: friction cones not rechecked: the registry's "

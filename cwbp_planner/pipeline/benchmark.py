@@ -147,8 +147,8 @@ def trials_from_dataset(source) -> tuple[str, list[Trial]]:
                 f"{plan.testbed!r} than the registry's; its margins cannot be remeasured"
             )
         if plan.testbed not in contexts:
-            obstacles = environment_obstacles(load_testbed(plan.testbed))
-            contexts[plan.testbed] = RobotContext.build(obstacles)
+            tb = load_testbed(plan.testbed)
+            contexts[plan.testbed] = RobotContext.build(environment_obstacles(tb), tb.joint_limits)
         min_d, margin = plan_margins(plan, contexts[plan.testbed])
         trials.append(
             Trial(

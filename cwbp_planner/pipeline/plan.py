@@ -81,7 +81,7 @@ def plan(
     for stage, st in guide.stats.items():
         times[stage], iters[stage] = st.time, st.iterations
     q0, phases, obstacles = stage3_inputs(tb, seq, base_xy)
-    ctx = RobotContext.build(obstacles)
+    ctx = RobotContext.build(obstacles, tb.joint_limits)
     s3 = cfg.stage3
     t1 = time.perf_counter()
     problem = stage3_problem(ctx, s3, q0, phases, guide, obstacles)

@@ -105,10 +105,21 @@ class RobotContext:
     env_pairs: list[tuple[int, str, str]] = field(default_factory=list)  # (pair id, prim, obst)
 
     @classmethod
-    def build(cls, obstacles: Sequence[EnvironmentObstacle] = ()) -> RobotContext:
-        from cwbp_gym.robot.pinocchio_model import build_collision_model, build_pinocchio_model
+    def build(
+        cls,
+        obstacles: Sequence[EnvironmentObstacle] = (),
+        joint_limits: Mapping[str, tuple[float, float]] | None = None,
+    ) -> RobotContext:
+        """The G1 with ``obstacles`` and the position limits [rad] of ``joint_limits``
+        (a testbed's overrides, `Testbed.joint_limits`) in place of the URDF's."""
+        from cwbp_gym.robot.pinocchio_model import (
+            build_collision_model,
+            build_pinocchio_model,
+            set_joint_limits,
+        )
 
         model = build_pinocchio_model()
+        set_joint_limits(model, joint_limits or {})
         state = crocoddyl.StateMultibody(model)
         geometry = build_collision_model(model, REFINED_SET)
         ctx = cls(model, state, crocoddyl.ActuationModelFloatingBase(state), geometry)

@@ -35,7 +35,7 @@ def _reference(
     q0, _ = start_pose(tb, xy)
     phases = stage3_phases(tb, seq, np.zeros(3))
     obstacles = environment_obstacles(tb)
-    ctx = RobotContext.build(obstacles)
+    ctx = RobotContext.build(obstacles, tb.joint_limits)
     problem = stage3_problem(ctx, s3, q0, phases, guide, obstacles)
     return ctx, problem, problem.knot_times(s3.dt)
 
@@ -209,7 +209,7 @@ def test_a_key_from_its_best_start_brings_a_stranded_swing_foot_to_its_guide():
     s3 = Stage3Config()
     guide = build_guide(tb, seq, xy, PipelineConfig(stage3=s3))
     q0, phases, obstacles = stage3_inputs(tb, seq, xy)
-    ctx = RobotContext.build(obstacles)
+    ctx = RobotContext.build(obstacles, tb.joint_limits)
     m, data = ctx.model, ctx.model.createData()
     col = ik_collisions(ctx, s3, phases)
     weights = dict(
@@ -305,7 +305,7 @@ def test_trf_holds_the_four_contacts_of_the_tilted_stairs_9s_key():
     s3 = Stage3Config()
     guide = build_guide(tb, seq, xy, PipelineConfig(stage3=s3))
     q0, phases, obstacles = stage3_inputs(tb, seq, xy)
-    ctx = RobotContext.build(obstacles)
+    ctx = RobotContext.build(obstacles, tb.joint_limits)
     m, data = ctx.model, ctx.model.createData()
     t = 9.0
     held = {**held_targets(phases[2].contacts), **held_targets(phases[3].contacts)}
