@@ -9,6 +9,7 @@ run functions.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 from collections.abc import Sequence
@@ -86,6 +87,14 @@ def _build_dataset_arguments(p: argparse.ArgumentParser) -> None:
         default=0,
         help="seed of the initial-position sampling (default 0)",
     )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override one planner setting for every job, recorded in each job spec and "
+        "the dataset (repeatable), e.g. --set stage3.max_qp_iters=300",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -145,12 +154,19 @@ def _executor_arguments(p: argparse.ArgumentParser) -> None:
 def _build_dataset(a: argparse.Namespace) -> int:
     from cwbp_planner.build.driver import build_dataset, build_meta, dataset_name_for
     from cwbp_planner.build.executors import make_executor
-    from cwbp_planner.build.jobs import describe_job_module, expand_jobs, resolve_targets
+    from cwbp_planner.build.jobs import (
+        describe_job_module,
+        expand_jobs,
+        override_config,
+        resolve_targets,
+    )
 
     if a.workers < 1 or a.max_retries < 0 or a.trials < 1:
         raise CwbpError("--workers and --trials must be >= 1 and --max-retries >= 0")
     targets = resolve_targets(a.testbeds, a.targets)
     desc = describe_job_module(a.job_fn)
+    if a.set:
+        desc = dataclasses.replace(desc, planner_config=override_config(desc.planner_config, a.set))
     specs = expand_jobs(
         targets,
         trials=a.trials,

@@ -19,6 +19,7 @@ exception records the job as failed without a plan.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import hashlib
 import importlib
 import importlib.util
@@ -124,6 +125,43 @@ class PlannerDescription:
     layout: RobotLayout
     robot_model_hash: str
     planner_config: Mapping[str, Any]  # JSON-serialisable; part of every job spec
+
+
+def override_config(config: Mapping[str, Any], assignments: Sequence[str]) -> dict[str, Any]:
+    """``config`` (a planner's JSON configuration) with ``assignments`` applied, each
+    ``"dotted.key=value"`` (``stage3.max_qp_iters=300``; the value as JSON, else as a
+    string). A key the configuration does not have, or a value of another JSON type than
+    the one it replaces (an int for a float is fine), is a `CwbpError` naming it."""
+    out = json.loads(json.dumps(config))
+    for item in assignments:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise CwbpError(f"--set {item!r}: expected KEY=VALUE, e.g. stage3.max_qp_iters=300")
+        try:
+            value = json.loads(text)
+        except ValueError:
+            value = text
+        *path, last = key.split(".")
+        node = out
+        for i, part in enumerate(path):
+            node = node.get(part) if isinstance(node, dict) else None
+            if not isinstance(node, dict):
+                raise CwbpError(f"--set {item!r}: no section {'.'.join(path[: i + 1])!r}")
+        if last not in node:
+            close = difflib.get_close_matches(last, sorted(node), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise CwbpError(f"--set {item!r}: the planner configuration has no {key!r}{hint}")
+        old = node[last]
+        numbers = isinstance(old, int | float) and isinstance(value, int | float)
+        bools = isinstance(old, bool) == isinstance(value, bool)
+        same = old is None or (bools and (numbers or type(old) is type(value)))
+        if not same:
+            raise CwbpError(
+                f"--set {item!r}: {key} is {type(old).__name__} ({old!r}), "
+                f"got {type(value).__name__}"
+            )
+        node[last] = value
+    return out
 
 
 def canonical_json(obj: Any) -> str:

@@ -198,3 +198,32 @@ def test_build_plans_a_user_testbed_despite_a_broken_file(
         f"{broken}: [testbed] unknown testbed 'Narow'; valid: ['Hole', 'Narrow', "
         "'ObstructedHole', 'TiltedStairs'] (did you mean 'Narrow'?)" in capsys.readouterr().err
     )
+
+
+def test_set_overrides_a_planner_setting_in_every_spec_and_the_meta(tmp_path: Path) -> None:
+    out = build(tmp_path, "set-v1", 1, "--testbeds", "Hole", "--set", "duration_s=2.5")
+    assert read_meta(out).planner_config["duration_s"] == 2.5
+    specs = [json.loads(p.job_spec) for p in load_dataset(out, feasible=None).plans]
+    assert specs and all(s["planner_config"]["duration_s"] == 2.5 for s in specs)
+    # The job ids change with the setting: the same jobs at the default are other plans.
+    plain = build(tmp_path, "plain-v1", 1, "--testbeds", "Hole")
+    assert not set(read_index(out)["job_id"]) & set(read_index(plain)["job_id"])
+
+
+@pytest.mark.parametrize(
+    ("item", "why"),
+    [
+        ("duration=2", "has no 'duration'"),
+        ("duration_s=fast", "duration_s is float"),
+        ("fake=1", "fake is bool"),
+        ("nokey", "expected KEY=VALUE"),
+    ],
+)
+def test_set_names_a_bad_setting(tmp_path: Path, capsys, item: str, why: str) -> None:
+    targets = tmp_path / "targets.json"
+    targets.write_text(json.dumps(fake.TARGETS))
+    argv = ["build-dataset", "--targets", str(targets), "--out", str(tmp_path / "x-v1.h5")]
+    rc = main([*argv, "--executor", "serial", "--job-fn", fake.FAKE_JOB, "--set", item])
+    assert rc != 0
+    assert why in capsys.readouterr().err
+    assert not (tmp_path / "x-v1.h5").exists()
