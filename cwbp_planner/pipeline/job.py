@@ -42,6 +42,18 @@ def run_job(spec: JobSpec) -> Plan:
     return result.plan
 
 
+def _plan_config(plan: Plan, meta: DatasetMeta) -> dict:
+    """The planner configuration a plan was made with: its job spec's (a merged file's
+    meta keeps its sources' configurations side by side), else the dataset's."""
+    try:
+        config = json.loads(plan.job_spec).get("planner_config")
+    except ValueError:
+        config = None
+    if isinstance(config, str):
+        config = json.loads(config)
+    return config if isinstance(config, dict) else dict(meta.planner_config)
+
+
 def dynamics_defect(plan: Plan, meta: DatasetMeta) -> float:
     """``cwbp-planner validate`` hook: the plan's dynamics defect recomputed with the robot
     model (contact-constrained forward dynamics of `cwbp_planner.stage3.feasibility`,
@@ -57,7 +69,7 @@ def dynamics_defect(plan: Plan, meta: DatasetMeta) -> float:
         return float("nan")
     model = build_pinocchio_model()
     data = model.createData()
-    gains = meta.planner_config.get("stage3", {}).get("contact_gains", [0.0, 50.0])
+    gains = _plan_config(plan, meta).get("stage3", {}).get("contact_gains", [0.0, 50.0])
     gains = (float(gains[0]), float(gains[1]))
     if gains[0]:
         seq = load_sequence(plan.sequence)

@@ -92,3 +92,15 @@ def test_a_plan_of_another_testbed_definition_is_not_rechecked_for_limits(v4):
     spec = plan.job_spec.replace(plan.job_spec.split('"testbed_hash":"')[1][:8], "00000000")
     other = dataclasses.replace(plan, job_spec=spec)
     assert "joint_limit_violation" not in recompute(other, v4.meta)
+
+
+def test_the_dynamics_hook_takes_each_plans_own_contact_gains(v4):
+    """A merged file's meta keeps its sources' configurations side by side; the hook
+    recomputes a plan's defect with the gains of its own job spec, not a default."""
+    from cwbp_planner.pipeline.job import dynamics_defect
+
+    plan = next(p for p in v4.plans if p.feasibility.feasible)
+    merged = dataclasses.replace(v4.meta, planner_config={"merged": [v4.meta.planner_config]})
+    got = dynamics_defect(plan, merged)
+    assert got == pytest.approx(plan.feasibility.dynamics_defect, rel=1e-3, abs=1e-6)
+    assert got < 1e-3
