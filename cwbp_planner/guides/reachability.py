@@ -82,14 +82,12 @@ def compute_reachable_sets(
     """Sample ``samples`` configurations with joints uniform in their limits shrunk about
     the centre by ``shrink`` (keeps away from singular, fully stretched limbs); bound the
     samples by ``facets`` support planes of near-uniform directions."""
-    from cwbp_gym.robot.pinocchio_model import build_pinocchio_model
+    from cwbp_gym.robot.pinocchio_model import build_pinocchio_model, set_joint_limits
 
     model = build_pinocchio_model()
+    set_joint_limits(model, joint_limits or {})
     data = model.createData()
     lo, hi = model.lowerPositionLimit[7:].copy(), model.upperPositionLimit[7:].copy()
-    for name, (a, b) in (joint_limits or {}).items():
-        i = model.joints[model.getJointId(name)].idx_q - 7
-        lo[i], hi[i] = a, b
     mid, half = (lo + hi) / 2, (hi - lo) / 2 * shrink
     rng = np.random.default_rng(seed)
     ids = {f: model.getFrameId(f) for f in (*REACH_FRAMES, "torso")}

@@ -18,10 +18,8 @@ from cwbp_gym.robot.state import pin_to_mj_qpos
 from cwbp_gym.scenes.builder import build_scene_model, env_geom_ids
 
 HAND_GEOMS = ("col_left_hand", "col_right_hand")
-DEPTH_TOL = 0.01  # [m]
-
-
 HAND_OF = dict(zip(g1.PALM_FRAMES, HAND_GEOMS, strict=True))
+DEPTH_TOL = 0.01  # [m]
 PENETRATION_TOL = 0.025  # [m], the check's (cwbp_planner.stage3.tolerances)
 
 
