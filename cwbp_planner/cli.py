@@ -165,6 +165,12 @@ def _build_dataset(a: argparse.Namespace) -> int:
         raise CwbpError("--workers and --trials must be >= 1 and --max-retries >= 0")
     targets = resolve_targets(a.testbeds, a.targets)
     desc = describe_job_module(a.job_fn)
+    # A testbed's own settings first, then --set over every job's configuration.
+    configs = {
+        t.testbed: override_config(desc.config_for(t.testbed), a.set)
+        for t in targets
+        if t.testbed in desc.testbed_settings
+    }
     if a.set:
         desc = dataclasses.replace(desc, planner_config=override_config(desc.planner_config, a.set))
     specs = expand_jobs(
@@ -173,6 +179,7 @@ def _build_dataset(a: argparse.Namespace) -> int:
         planner_config=desc.planner_config,
         sample_seed=a.sample_seed,
         knee_mode=a.knee_mode,
+        testbed_configs=configs,
     )
     name, note = (a.name, None) if a.name else dataset_name_for(a.out)
     if note:

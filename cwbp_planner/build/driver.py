@@ -88,7 +88,19 @@ def build_meta(desc: PlannerDescription, targets: Sequence[Target], name: str) -
         sequence_hashes={f"{t.testbed}/{t.sequence}": t.sequence_hash for t in targets},
         package_version=cwbp_gym.__version__,
         git_revision=git_revision(),
+        extra=_testbed_settings(desc, targets),
     )
+
+
+def _testbed_settings(desc: PlannerDescription, targets: Sequence[Target]) -> dict:
+    """The meta's record of the planned testbeds' own settings (each job spec holds its
+    whole configuration; the meta's ``planner_config`` is the other testbeds')."""
+    own = {
+        t.testbed: dict(desc.testbed_settings[t.testbed])
+        for t in targets
+        if desc.testbed_settings.get(t.testbed)
+    }
+    return {"testbed_settings": own} if own else {}
 
 
 def _scan_journal(parts: Path, meta: DatasetMeta) -> set[str]:

@@ -39,6 +39,7 @@ __all__ = [
     "JobSpec",
     "PlannerDescription",
     "Target",
+    "apply_settings",
     "describe_job_module",
     "expand_jobs",
     "load_callable",
@@ -125,13 +126,21 @@ class PlannerDescription:
     layout: RobotLayout
     robot_model_hash: str
     planner_config: Mapping[str, Any]  # JSON-serialisable; part of every job spec
+    #: testbed -> {dotted key: value} over ``planner_config`` for that testbed's jobs
+    #: (`apply_settings`): settings a testbed needs that the others do not.
+    testbed_settings: Mapping[str, Mapping[str, Any]] = dataclasses.field(default_factory=dict)
+
+    def config_for(self, testbed: str) -> dict[str, Any]:
+        """The planner configuration of ``testbed``'s jobs: ``planner_config`` with that
+        testbed's settings."""
+        settings = self.testbed_settings.get(testbed, {})
+        return apply_settings(self.planner_config, settings, f"testbed {testbed!r}: ")
 
 
 def override_config(config: Mapping[str, Any], assignments: Sequence[str]) -> dict[str, Any]:
     """``config`` (a planner's JSON configuration) with ``assignments`` applied, each
     ``"dotted.key=value"`` (``stage3.max_qp_iters=300``; the value as JSON, else as a
-    string). A key the configuration does not have, or a value of another JSON type than
-    the one it replaces (an int for a float is fine), is a `CwbpError` naming it."""
+    string), as `apply_settings` (whose errors name the assignment)."""
     out = json.loads(json.dumps(config))
     for item in assignments:
         key, sep, text = item.partition("=")
@@ -141,26 +150,38 @@ def override_config(config: Mapping[str, Any], assignments: Sequence[str]) -> di
             value = json.loads(text)
         except ValueError:
             value = text
+        out = apply_settings(out, {key: value}, f"--set {item!r}: ")
+    return out
+
+
+def apply_settings(
+    config: Mapping[str, Any], settings: Mapping[str, Any], where: str = ""
+) -> dict[str, Any]:
+    """A copy of ``config`` (a planner's JSON configuration) with ``settings``, {dotted
+    key: value} (``{"stage3.max_qp_iters": 300}``), written over it. A key the
+    configuration does not have, or a value of another JSON type than the one it replaces
+    (an int for a float is fine), is a `CwbpError` naming it after ``where``."""
+    out = json.loads(json.dumps(config))
+    for key, value in settings.items():
         *path, last = key.split(".")
         node = out
         for i, part in enumerate(path):
             node = node.get(part) if isinstance(node, dict) else None
             if not isinstance(node, dict):
-                raise CwbpError(f"--set {item!r}: no section {'.'.join(path[: i + 1])!r}")
+                raise CwbpError(f"{where}no section {'.'.join(path[: i + 1])!r}")
         if last not in node:
             close = difflib.get_close_matches(last, sorted(node), n=1)
             hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise CwbpError(f"--set {item!r}: the planner configuration has no {key!r}{hint}")
+            raise CwbpError(f"{where}the planner configuration has no {key!r}{hint}")
         old = node[last]
         numbers = isinstance(old, int | float) and isinstance(value, int | float)
         bools = isinstance(old, bool) == isinstance(value, bool)
         same = old is None or (bools and (numbers or type(old) is type(value)))
         if not same:
             raise CwbpError(
-                f"--set {item!r}: {key} is {type(old).__name__} ({old!r}), "
-                f"got {type(value).__name__}"
+                f"{where}{key} is {type(old).__name__} ({old!r}), got {type(value).__name__}"
             )
-        node[last] = value
+        node[last] = json.loads(json.dumps(value))
     return out
 
 
@@ -181,8 +202,10 @@ def expand_jobs(
     planner_config: Mapping[str, Any],
     sample_seed: int = 0,
     knee_mode: str = "product",
+    testbed_configs: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> list[JobSpec]:
-    """testbed x sequence x knee style x `trials` initial positions -> job specs.
+    """testbed x sequence x knee style x `trials` initial positions -> job specs, each
+    with `planner_config`, or its testbed's entry of `testbed_configs`.
 
     Initial (x, y) are uniform in the target's spawn domain, seeded by (sample_seed,
     testbed, sequence, trial): every knee style of a trial starts at the same place.
@@ -193,9 +216,11 @@ def expand_jobs(
         raise CwbpError(f"trials must be >= 1, got {trials}")
     if knee_mode not in ("product", "random"):
         raise CwbpError(f"knee_mode must be 'product' or 'random', got {knee_mode!r}")
-    cfg = canonical_json(planner_config)
+    default = canonical_json(planner_config)
+    own = {tb: canonical_json(c) for tb, c in (testbed_configs or {}).items()}
     specs = []
     for tg in targets:
+        cfg = own.get(tg.testbed, default)
         (x0, x1), (y0, y1) = tg.spawn_domain
         for trial in range(trials):
             key = (sample_seed, tg.testbed, tg.sequence, trial)

@@ -6,12 +6,18 @@ harness (`benchmark`)."""
 
 from __future__ import annotations
 
-from cwbp_planner.pipeline.config import PIPELINE_CONFIGS, PipelineConfig, pipeline_config
+from cwbp_planner.pipeline.config import (
+    PIPELINE_CONFIGS,
+    TESTBED_SETTINGS,
+    PipelineConfig,
+    pipeline_config,
+)
 from cwbp_planner.pipeline.job import describe_planner, dynamics_defect, run_job
 from cwbp_planner.pipeline.plan import PipelineResult, job_spec, plan
 
 __all__ = [
     "PIPELINE_CONFIGS",
+    "TESTBED_SETTINGS",
     "PipelineConfig",
     "PipelineResult",
     "describe_planner",

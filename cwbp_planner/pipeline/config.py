@@ -57,14 +57,43 @@ PIPELINE_CONFIGS: dict[str, PipelineConfig] = {
 }
 
 
-def pipeline_config(name: str) -> PipelineConfig:
-    """The Table I configuration ``name`` (see `PIPELINE_CONFIGS`)."""
+#: A testbed's own settings over every configuration's, as {dotted key of
+#: `PipelineConfig.to_dict`: value}: `pipeline_config` applies them for that testbed, and
+#: ``build-dataset`` writes them into its jobs' specs (``--set`` goes over them).
+#:
+#: TiltedStairs, 300 ADMM iterations per CSQP QP (50 elsewhere): with 50, pass 1 takes its
+#: full steps while the largest gap jumps 3-220 between knots, in the arm joint velocities
+#: where a palm holds the rail, and ends with gaps 1.8e3 (check defect 14); with 300 it
+#: ends at gaps 2.6 (defect 6.7e-3) and the first feasible stairs plan since the contacts
+#: are held on their targets came from it (1 of the 4 spawns of cwbp-g1-v7, the other
+#: three at defects of 3.0e-3 to 9.0e-3 alone; docs/benchmark/tilted_stairs.md). Not for
+#: the other testbeds: on hole_step_over pass 1 ended worse (gaps 270 against 19) and
+#: 4.4x slower.
+TESTBED_SETTINGS: dict[str, dict[str, Any]] = {
+    "TiltedStairs": {
+        "stage3.max_qp_iters": 300,
+        "stage3.max_qp_iters_pass2": 300,
+        "stage3.polish_max_qp_iters": 300,
+    },
+}
+
+
+def pipeline_config(name: str, testbed: str | None = None) -> PipelineConfig:
+    """The Table I configuration ``name`` (see `PIPELINE_CONFIGS`), with ``testbed``'s own
+    settings (`TESTBED_SETTINGS`) if given."""
     try:
-        return PIPELINE_CONFIGS[name]
+        cfg = PIPELINE_CONFIGS[name]
     except KeyError:
         raise CwbpError(
             f"unknown pipeline config {name!r}; valid: {sorted(PIPELINE_CONFIGS)}"
         ) from None
+    settings = TESTBED_SETTINGS.get(testbed or "")
+    if not settings:
+        return cfg
+    from cwbp_planner.build.jobs import apply_settings
+
+    where = f"TESTBED_SETTINGS[{testbed!r}]: "
+    return PipelineConfig.from_dict(apply_settings(cfg.to_dict(), settings, where))
 
 
 def _build(cls: type, data: Any, where: str) -> Any:

@@ -14,17 +14,19 @@ from cwbp_gym.errors import PlanInfeasible
 from cwbp_gym.robot import g1
 from cwbp_gym.robot.layout import dataset_layout
 from cwbp_planner.build.jobs import JobSpec, PlannerDescription
-from cwbp_planner.pipeline.config import PipelineConfig, pipeline_config
+from cwbp_planner.pipeline.config import TESTBED_SETTINGS, PipelineConfig, pipeline_config
 from cwbp_planner.pipeline.plan import plan
 
 
 def describe_planner(config: str = "full") -> PlannerDescription:
     """The dataset layout, robot model hash and configuration ``config`` (a Table I name)
-    that every job spec of a build carries."""
+    that every job spec of a build carries, and the testbeds' own settings over it
+    (`TESTBED_SETTINGS`)."""
     return PlannerDescription(
         layout=dataset_layout(),
         robot_model_hash=g1.model_hash(),
         planner_config=pipeline_config(config).to_dict(),
+        testbed_settings=TESTBED_SETTINGS,
     )
 
 

@@ -59,12 +59,13 @@ def plan(
     spec: JobSpec | None = None,
 ) -> PipelineResult:
     """Plan ``sequence`` on ``testbed`` from ``initial_base_xy`` [m] (Stages 1-3 and the
-    polish). ``spec``: the job spec it runs for (default: `job_spec` of the arguments),
-    which gives the plan its id and provenance.
+    polish) with ``config``: a configuration, or a Table I name (with the testbed's own
+    settings, `config.TESTBED_SETTINGS`). ``spec``: the job spec it runs for (default:
+    `job_spec` of the arguments), which gives the plan its id and provenance.
 
     Never raises for an infeasible plan: the `Plan` carries the verdict and its reason."""
-    cfg = pipeline_config(config) if isinstance(config, str) else config
     tb = load_testbed(testbed) if isinstance(testbed, str) else testbed
+    cfg = pipeline_config(config, tb.name) if isinstance(config, str) else config
     seq = load_sequence(sequence) if isinstance(sequence, str) else sequence
     if knee_style is not None and knee_style != seq.knee_style:
         seq = seq.with_knee_style(knee_style)

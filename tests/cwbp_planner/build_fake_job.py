@@ -8,10 +8,12 @@ CWBP_FAKE_CRASH=once:T | always:T   os._exit in trial T
 CWBP_FAKE_HANG=once:T      sleep for an hour in trial T
 CWBP_FAKE_RAISE=T          raise PlanInfeasible in trial T
 CWBP_FAKE_ROBOT_HASH=H     robot model hash reported by describe_planner
+CWBP_FAKE_STAIRS_SETTINGS=JSON  testbed_settings of TiltedStairs reported by describe_planner
 """
 
 from __future__ import annotations
 
+import json
 import os
 import time
 from pathlib import Path
@@ -31,10 +33,12 @@ def _cfg() -> tuple[float, float]:
 
 def describe_planner() -> PlannerDescription:
     duration, rate = _cfg()
+    stairs = os.environ.get("CWBP_FAKE_STAIRS_SETTINGS")
     return PlannerDescription(
         layout=synthetic_layout(),
         robot_model_hash=os.environ.get("CWBP_FAKE_ROBOT_HASH", "fake-robot"),
         planner_config={"fake": True, "duration_s": duration, "rate_hz": rate},
+        testbed_settings={"TiltedStairs": json.loads(stairs)} if stairs else {},
     )
 
 
@@ -62,7 +66,8 @@ def run_job(spec: JobSpec) -> Plan:
         time.sleep(3600)
     if os.environ.get("CWBP_FAKE_RAISE") == str(spec.trial):
         raise PlanInfeasible("fake planner gives up", stage="stage3")
-    duration, rate = _cfg()
+    config = json.loads(spec.planner_config)  # what describe_planner, --set and a testbed's
+    duration, rate = config["duration_s"], config["rate_hz"]  # settings made of it
     return synthetic_plan(
         seed=spec.seed,
         layout=synthetic_layout(),
@@ -113,6 +118,7 @@ ENV_VARS = (
     "CWBP_FAKE_DURATION",
     "CWBP_FAKE_RATE",
     "CWBP_FAKE_ROBOT_HASH",
+    "CWBP_FAKE_STAIRS_SETTINGS",
 )
 
 

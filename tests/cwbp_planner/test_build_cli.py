@@ -210,6 +210,42 @@ def test_set_overrides_a_planner_setting_in_every_spec_and_the_meta(tmp_path: Pa
     assert not set(read_index(out)["job_id"]) & set(read_index(plain)["job_id"])
 
 
+def test_a_testbeds_own_settings_go_into_its_specs_and_set_goes_over_them(
+    tmp_path: Path, monkeypatch
+) -> None:
+    monkeypatch.setenv("CWBP_FAKE_STAIRS_SETTINGS", json.dumps({"rate_hz": 10.0}))
+    out = build(tmp_path, "own-v1", 1)
+    plans = load_dataset(out, feasible=None).plans
+    rates = {p.testbed: json.loads(p.job_spec)["planner_config"]["rate_hz"] for p in plans}
+    assert rates == {"Hole": 20.0, "TiltedStairs": 10.0}
+    # The job ran with its spec's settings: 3 s at 10 Hz, at 20 Hz elsewhere.
+    assert {p.testbed: len(p.t) for p in plans} == {"Hole": 61, "TiltedStairs": 31}
+    meta = read_meta(out)
+    assert meta.planner_config["rate_hz"] == 20.0
+    assert meta.extra["testbed_settings"] == {"TiltedStairs": {"rate_hz": 10.0}}
+    # --set is the user's word: it goes over the testbed's own settings too.
+    over = build(tmp_path, "over-v1", 1, "--set", "rate_hz=25")
+    plans = load_dataset(over, feasible=None).plans
+    assert {json.loads(p.job_spec)["planner_config"]["rate_hz"] for p in plans} == {25.0}
+    # A build without the testbed records none.
+    hole = build(tmp_path, "hole-v1", 1, "--testbeds", "Hole")
+    assert "testbed_settings" not in read_meta(hole).extra
+
+
+def test_a_testbeds_bad_setting_is_named_before_any_job(
+    tmp_path: Path, monkeypatch, capsys
+) -> None:
+    monkeypatch.setenv("CWBP_FAKE_STAIRS_SETTINGS", json.dumps({"rate": 10.0}))
+    targets = tmp_path / "targets.json"
+    targets.write_text(json.dumps(fake.TARGETS))
+    argv = ["build-dataset", "--targets", str(targets), "--out", str(tmp_path / "x-v1.h5")]
+    assert main([*argv, "--executor", "serial", "--job-fn", fake.FAKE_JOB]) != 0
+    err = capsys.readouterr().err
+    assert "testbed 'TiltedStairs': the planner configuration has no 'rate'" in err
+    assert "did you mean 'rate_hz'?" in err
+    assert not (tmp_path / "x-v1.h5").exists()
+
+
 @pytest.mark.parametrize(
     ("item", "why"),
     [

@@ -382,3 +382,31 @@ def test_a_job_whose_guides_fail_is_recorded_with_the_planners_reason(tmp_path):
     assert record["job_id"] == spec.job_id and record["kind"] == "error"
     assert "Infeasible_Problem_Detected" in record["message"]
     assert "schema" not in record["message"]
+
+
+def test_a_testbeds_own_settings_reach_plan_and_build_dataset_alike():
+    """`TESTBED_SETTINGS` is one fact: `pipeline_config` for the testbed, the job specs of
+    ``build-dataset`` and those `plan` makes for a named configuration agree, so a plan
+    made by `plan` has the job id the build gives it."""
+    from cwbp_gym.registry import load_sequence, load_testbed
+    from cwbp_planner.build.jobs import expand_jobs, registry_targets
+    from cwbp_planner.pipeline import TESTBED_SETTINGS, job_spec, pipeline_config
+    from cwbp_planner.pipeline.job import describe_planner
+
+    stairs = pipeline_config("full", "TiltedStairs")
+    assert stairs.stage3.max_qp_iters == TESTBED_SETTINGS["TiltedStairs"]["stage3.max_qp_iters"]
+    assert stairs.stage3.max_qp_iters != pipeline_config("full").stage3.max_qp_iters
+    assert pipeline_config("full", "Hole") == pipeline_config("full")
+    # Each Table I configuration keeps its own ablation under the testbed's settings.
+    assert not pipeline_config("no-dyn-pass", "TiltedStairs").stage3.dynamic_pass
+    desc = describe_planner("full")
+    targets = [t for t in registry_targets() if t.testbed in ("TiltedStairs", "Hole")]
+    configs = {"TiltedStairs": desc.config_for("TiltedStairs")}
+    specs = expand_jobs(
+        targets, trials=1, planner_config=desc.planner_config, testbed_configs=configs
+    )
+    for spec in specs:
+        seq = load_sequence(spec.sequence)
+        tb = load_testbed(spec.testbed)
+        mine = job_spec(tb, seq, spec.initial_base_xy, pipeline_config("full", tb.name))
+        assert mine.job_id == spec.job_id, spec.sequence
