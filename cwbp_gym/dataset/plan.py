@@ -7,9 +7,12 @@ torques and contact forces are held constant on the T - 1 intervals [t_k, t_{k+1
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
+from functools import cached_property
+from typing import Any
 
 import numpy as np
 
@@ -105,6 +108,17 @@ class Plan:
     def total_solve_time(self) -> float:
         """[s] sum of the per-stage solve times."""
         return float(sum(self.solve_times.values()))
+
+    @cached_property
+    def spec(self) -> Mapping[str, Any]:
+        """The job spec `job_spec` as a table (testbed and sequence hashes,
+        ``planner_config``, ...); empty when it is not a JSON table (a plan made outside
+        ``build-dataset`` may carry any string)."""
+        try:
+            spec = json.loads(self.job_spec)
+        except ValueError:
+            return {}
+        return spec if isinstance(spec, dict) else {}
 
 
 def check_plan(plan: Plan, layout: RobotLayout) -> None:

@@ -85,10 +85,7 @@ def _joint_limits(plan: Plan, meta: DatasetMeta) -> np.ndarray | None:
     if lay.joint_position_limits is None:
         return None
     lim = np.array(lay.joint_position_limits, dtype=float)
-    try:
-        want = json.loads(plan.job_spec).get("testbed_hash")
-    except ValueError:
-        want = None
+    want = plan.spec.get("testbed_hash")
     known = _registry_joint_limits(plan.testbed)
     if known is None:  # not in the registry: the layout's limits
         return lim
@@ -118,11 +115,9 @@ def _sequence_contacts(plan: Plan) -> Contacts | None:
     """Per phase, {frame: (surface rotation (3, 3), μ)} of the plan's contact sequence as
     the registry defines it (μ from the testbed's surfaces), or None when the registry's
     sequence is not the one the plan was made from (its definition hash differs)."""
-    try:
-        spec = json.loads(plan.job_spec)
-    except ValueError:
+    if not plan.spec:
         return None
-    return _registry_contacts(plan.sequence, spec.get("sequence_hash"))
+    return _registry_contacts(plan.sequence, plan.spec.get("sequence_hash"))
 
 
 @lru_cache(maxsize=64)

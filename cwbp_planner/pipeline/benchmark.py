@@ -140,7 +140,7 @@ def trials_from_dataset(source) -> tuple[str, list[Trial]]:
     contexts: dict[str, object] = {}
     trials = []
     for plan in iter_plans(source):
-        want = json.loads(plan.job_spec).get("testbed_hash")
+        want = plan.spec.get("testbed_hash")
         if want and want != definition_hash("testbed", plan.testbed):
             raise CwbpError(
                 f"{source}: plan {plan.job_id} was planned on another definition of testbed "

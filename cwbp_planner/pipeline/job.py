@@ -47,10 +47,7 @@ def run_job(spec: JobSpec) -> Plan:
 def _plan_config(plan: Plan, meta: DatasetMeta) -> dict:
     """The planner configuration a plan was made with: its job spec's (a merged file's
     meta keeps its sources' configurations side by side), else the dataset's."""
-    try:
-        config = json.loads(plan.job_spec).get("planner_config")  # a table (JobSpec.to_json)
-    except ValueError:
-        config = None
+    config = plan.spec.get("planner_config")  # a table (JobSpec.to_json)
     return config if isinstance(config, dict) else dict(meta.planner_config)
 
 

@@ -120,3 +120,17 @@ def test_existing_file_is_not_overwritten_by_default(dataset_file: Path, plans, 
         write_dataset(dataset_file, make_meta(), plans)
     write_dataset(dataset_file, make_meta(), plans[:1], overwrite=True)
     assert len(read_index(dataset_file)) == 1
+
+
+def test_a_plans_spec_is_its_job_spec_as_a_table(dataset_file: Path, plans) -> None:
+    import json
+
+    stored = load_dataset(dataset_file, feasible=None).plans[0]
+    assert stored.spec == json.loads(stored.job_spec)
+    # A plan made outside build-dataset may carry any string: no table, no error.
+    for text in ("not json", "[1, 2]"):
+        assert dataclasses.replace(plans[0], job_spec=text).spec == {}
+    spec = {"testbed_hash": "ab", "planner_config": {"stage3": {"dt": 0.04}}}
+    plan = dataclasses.replace(plans[0], job_spec=json.dumps(spec))
+    assert plan.spec["planner_config"]["stage3"]["dt"] == 0.04
+    assert pickle.loads(pickle.dumps(plan)).spec == spec
