@@ -21,7 +21,7 @@ from cwbp_planner.stage3.csqp import (
     PassStats,
     Stage3Result,
     build_shooting_problem,
-    contact_forces,
+    knot_forces,
     make_solver,
     run_csqp,
     run_fddp,
@@ -95,7 +95,10 @@ def solve_stage3(
                 merit = dataclasses.replace(cfg, line_search="merit")
                 solver = make_solver(constrained, merit)
                 xs, us = run_csqp(solver, *start, cfg.max_iter_pass1, stats, merit, stop=stop)
-            solver = constrained = None  # its data (~0.5 GB on a 15 s plan) is not needed again
+            solver = constrained = None
+    # Pass 1's problem holds 1.2 GB on a 15 s plan (3.3 MB a knot): dropped before pass 2
+    # builds its own, so a plan holds one problem at a time.
+    shooting = None
 
     done = "pass1" in passes and passes["pass1"].stopped_feasible
     if (cfg.self_collision or cfg.environment_collision) and not (done or only_pass1):
@@ -103,14 +106,14 @@ def solve_stage3(
         if pass2 is not None:
             xs, us = pass2
 
-    # The contact forces depend on the contact models and the state only: the pass-1
-    # problem gives those of any pass.
+    # The contact forces depend on the contact models, the state and the torques only: the
+    # pass-1 models give those of any pass.
     frames = sorted({c.frame for p in problem.phases for c in p.contacts})
     return Stage3Result(
         t=ts,
         xs=np.asarray(xs),
         us=np.asarray(us),
-        forces=contact_forces(ctx, shooting, xs, us, frames),
+        forces=knot_forces(ctx, cfg, problem, ts, xs, us, frames),
         phase_index=np.array([problem.phase_at(t) for t in ts]),
         passes=passes,
     )

@@ -278,3 +278,21 @@ def test_a_runaway_filter_pass1_is_solved_again_under_the_merit_line_search(ctx,
         ctx, problem, result.t, result.xs, result.us, gains=cfg.contact_gains, dt=cfg.dt
     )
     assert report.feasible, report.reason
+
+
+def test_knot_forces_are_the_pass1_problems(ctx, flat):
+    """The plan's contact forces come from knot models built one at a time (so pass 1's
+    problem need not outlive pass 1): the same wrenches as the whole problem gives, and
+    the quasi-static seed's carry the robot's weight."""
+    from cwbp_planner.stage3.csqp import contact_forces, knot_forces
+
+    problem = flat.problem(ctx)
+    shooting, _, xs0, us0 = flat.seeded_solver(ctx, problem, flat.CFG)
+    ts = problem.knot_times(flat.CFG.dt)
+    frames = ["left_foot", "right_foot"]
+    whole = contact_forces(ctx, shooting, xs0, us0, frames)
+    one_by_one = knot_forces(ctx, flat.CFG, problem, ts, xs0, us0, frames)
+    for frame in frames:
+        np.testing.assert_array_equal(one_by_one[frame], whole[frame])
+    fz = one_by_one["left_foot"][0, 2] + one_by_one["right_foot"][0, 2]
+    assert fz == pytest.approx(g1.TOTAL_MASS_29DOF * 9.81, rel=0.05)
