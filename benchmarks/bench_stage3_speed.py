@@ -2,10 +2,11 @@
 process, one plan at a time: "before" (CSQP pass 1, no early stop, no feasibility stop:
 the settings of the first Table I run), "stops" (the same with the early stop and the
 feasibility stop), "fddp" (FDDP pass 1 with limit barriers, and the stops), "no-rollout"
-(the defaults without the closed-loop rollout in the feasibility stop) and "shipped" (the
-`Stage3Config` defaults). Prints one markdown table: the verdict, wall time [s] per stage,
-each run's time as a ratio of the first setting's run of the same plan, the iterations
-per pass, and the process's peak resident memory so far [GB].
+(the defaults without the closed-loop rollout in the feasibility stop) and "shipped" (what
+ships for the sequence's testbed, `pipeline_config("full", testbed)`). Prints one markdown
+table: the verdict, wall time [s] per stage, each run's time as a ratio of the first
+setting's run of the same plan, the iterations per pass, and the process's peak resident
+memory so far [GB].
 
     .venv/bin/python benchmarks/bench_stage3_speed.py [--sequences hole_step_over ...]
         [--spawns 0,0 0.02,-0.03] [--configs before,feasible-stop,joint-rows,fddp,stops,
@@ -36,8 +37,9 @@ CONFIGS = {
     "fddp": Stage3Config(pass1_solver="fddp", early_stop_every=10, feasibility_check_every=5),
     "joint-rows": Stage3Config(feasibility_check_every=5, limit_rows="joints"),
     "no-rollout": Stage3Config(rollout_gap=0.0),
-    "shipped": Stage3Config(),
 }
+#: The shipped configuration of the sequence's testbed (its own settings included).
+SHIPPED = "shipped"
 
 
 def _row(name: str, sequence: str, xy, seconds: float, result, base: float | None) -> str:
@@ -71,9 +73,14 @@ def main() -> None:
             xy = tuple(float(v) for v in spawn.split(","))
             base = None
             for name in names:
-                cfg = dataclasses.replace(pipeline_config("full"), stage3=CONFIGS[name])
+                testbed = _testbed(sequence)
+                cfg = (
+                    pipeline_config("full", testbed)
+                    if name == SHIPPED
+                    else dataclasses.replace(pipeline_config("full"), stage3=CONFIGS[name])
+                )
                 t0 = time.perf_counter()
-                result = plan(_testbed(sequence), sequence, xy, None, cfg)
+                result = plan(testbed, sequence, xy, None, cfg)
                 seconds = time.perf_counter() - t0
                 print(_row(name, sequence, xy, seconds, result, base), flush=True)
                 base = seconds if base is None else base
