@@ -66,8 +66,11 @@ def run_job(spec: JobSpec) -> Plan:
         time.sleep(3600)
     if os.environ.get("CWBP_FAKE_RAISE") == str(spec.trial):
         raise PlanInfeasible("fake planner gives up", stage="stage3")
-    config = json.loads(spec.planner_config)  # what describe_planner, --set and a testbed's
-    duration, rate = config["duration_s"], config["rate_hz"]  # settings made of it
+    # The spec's settings (describe_planner's, --set's and a testbed's own), else the
+    # environment's for a spec made without them.
+    duration, rate = _cfg()
+    config = json.loads(spec.planner_config)
+    duration, rate = config.get("duration_s", duration), config.get("rate_hz", rate)
     return synthetic_plan(
         seed=spec.seed,
         layout=synthetic_layout(),
