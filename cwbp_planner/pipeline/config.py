@@ -63,12 +63,10 @@ PIPELINE_CONFIGS: dict[str, PipelineConfig] = {
 #:
 #: TiltedStairs, 300 ADMM iterations per CSQP QP (50 elsewhere): with 50, pass 1 takes its
 #: full steps while the largest gap jumps 3-220 between knots, in the arm joint velocities
-#: where a palm holds the rail, and ends with gaps 1.8e3 (check defect 14); with 300 it
-#: ends at gaps 2.6 (defect 6.7e-3) and the first feasible stairs plan since the contacts
-#: are held on their targets came from it (1 of the 4 spawns of cwbp-g1-v7, the other
-#: three at defects of 3.0e-3 to 9.0e-3 alone; docs/benchmark/tilted_stairs.md). Not for
-#: the other testbeds: on hole_step_over pass 1 ended worse (gaps 270 against 19) and
-#: 4.4x slower.
+#: where a palm holds a wall, and ends with gaps 1.8e3 (check defect 14); with 300 it ends
+#: at gaps 2.6 (defect 6.7e-3), and 2 of the 8 stairs spawns of cwbp-g1-v8 plan feasible
+#: (docs/benchmark/tilted_stairs.md). Not for the other testbeds: on hole_step_over pass 1
+#: ended worse (gaps 270 against 19) and 4.4x slower.
 TESTBED_SETTINGS: dict[str, dict[str, Any]] = {
     "TiltedStairs": {
         "stage3.max_qp_iters": 300,
