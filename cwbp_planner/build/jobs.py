@@ -9,7 +9,8 @@ thread count takes another floating-point path, and a plan that runs a few hundr
 iterations can end elsewhere: obstructed_left_step's job ac144713bad11134, planned by a
 one-worker build (two threads) and in cwbp-g1-v8 by a two-worker build (one thread each),
 is feasible both times, with 67 and 50 polish iterations and joint positions up to 0.94 rad
-apart.
+apart. A CSQP call that reaches its wall-clock cap (`Stage3Config.max_solve_time`) makes
+the plan depend on the machine's load as well.
 
 A planner plugs in as a module with two functions, named by import path
 (``package.module:run_job`` or ``/path/to/file.py:run_job``)::
