@@ -69,11 +69,11 @@ def main() -> None:
           "| ratio | iterations | peak RSS [GB] |")  # fmt: skip
     print("|---|---|---|---|---|---|---|---|---|---|")
     for sequence in args.sequences:
+        testbed = _testbed(sequence)
         for spawn in args.spawns:
             xy = tuple(float(v) for v in spawn.split(","))
             base = None
             for name in names:
-                testbed = _testbed(sequence)
                 cfg = (
                     pipeline_config("full", testbed)
                     if name == SHIPPED

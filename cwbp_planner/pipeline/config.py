@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from cwbp_gym.errors import CwbpError
+from cwbp_planner.build.jobs import apply_settings
 from cwbp_planner.guides.stage1 import GuideConfig
 from cwbp_planner.stage3.config import Stage3Config
 
@@ -88,8 +89,6 @@ def pipeline_config(name: str, testbed: str | None = None) -> PipelineConfig:
     settings = TESTBED_SETTINGS.get(testbed or "")
     if not settings:
         return cfg
-    from cwbp_planner.build.jobs import apply_settings
-
     where = f"TESTBED_SETTINGS[{testbed!r}]: "
     return PipelineConfig.from_dict(apply_settings(cfg.to_dict(), settings, where))
 

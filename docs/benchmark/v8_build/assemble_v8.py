@@ -39,17 +39,17 @@ def main() -> None:
             **{k: v for k, v in stairs_meta.extra.items() if k == "testbed_settings"},
         },
     )
+    # The two sources hold disjoint testbeds here, so no plan comes twice.
+    failures = [
+        r for r in read_failures(holes) if json.loads(r["job_spec"])["testbed"] != "TiltedStairs"
+    ]
+    failures += read_failures(stairs)
     with DatasetWriter(out, meta) as w:
-        seen = set()
         for p in plans:
-            if p.spec_hash not in seen:
-                seen.add(p.spec_hash)
-                w.add(p)
-        for path in (holes, stairs):
-            for rec in read_failures(path):
-                if json.loads(rec["job_spec"])["testbed"] != "TiltedStairs" or path == stairs:
-                    w.add_failure(json.dumps(rec, sort_keys=True))
-    print(f"{out}: {len(seen)} plans")
+            w.add(p)
+        for rec in failures:
+            w.add_failure(json.dumps(rec, sort_keys=True))
+    print(f"{out}: {len(plans)} plans")
 
 
 if __name__ == "__main__":
