@@ -1,15 +1,22 @@
 """Solver threads per planner process.
 
 crocoddyl parallelises a shooting problem's ``calc``/``calcDiff`` and CSQP's backward
-passes over knots with OpenMP, by default on every CPU. Two planner processes on two
-cores then run four spinning OpenMP threads: a pass-1 CSQP iteration took 2.17 s against
-1.60 s with one thread each (``benchmarks/bench_solver_threads.py``). The process executor
-gives each worker ``CPUs // workers`` threads through ``CWBP_SOLVER_THREADS``.
+passes over knots with OpenMP. Only problems without Python-derived models run threaded
+(pass 1; pass 2's collision residual is Python), and once Python has created data for
+such a model crocoddyl keeps every later problem of the process on one thread: in one
+process only the first plan's pass 1 can be threaded (`tests/cwbp_planner/test_threads.py`).
 
-Only problems without Python-derived models run threaded (pass 1; pass 2's collision
-residual is Python), and once Python has created data for such a model crocoddyl keeps
-every later problem of the process on one thread: in one process only the first plan's
-pass 1 is threaded (`tests/cwbp_planner/test_threads.py`).
+Another thread count takes another floating-point path (a re-plan of a hole_step_on job
+with two threads against its one-thread plan: q within 7e-9 after the same iterations),
+and a plan of a few hundred SQP iterations can end elsewhere: obstructed_left_step's job
+ac144713bad11134 planned with two threads and with one was feasible both times, with 67
+and 50 polish iterations and joint positions up to 0.94 rad apart. So every planner
+process runs one thread unless ``CWBP_SOLVER_THREADS`` says otherwise, and on one install
+a plan is the same whichever executor, worker count or order ran it. The cost is small: one
+process alone ran a pass-1 CSQP iteration of obstructed_left_step in 0.80 s on one thread
+and 0.58 s on two (``benchmarks/bench_solver_threads.py --configs 1x1,1x2``), about 13 s
+of a `make run` plan's ~390 s; two processes at two threads each, on two cores, are
+slower than at one (2.17 s against 1.60 s).
 """
 
 from __future__ import annotations
@@ -22,19 +29,11 @@ from cwbp_gym.errors import CwbpError
 THREADS_ENV = "CWBP_SOLVER_THREADS"
 
 
-def available_cpus() -> int:
-    """CPUs this process may run on (its affinity mask where the OS has one)."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
-
-
 def solver_threads() -> int:
-    """Threads for a crocoddyl shooting problem: ``$CWBP_SOLVER_THREADS``, else every CPU."""
+    """Threads for a crocoddyl shooting problem: ``$CWBP_SOLVER_THREADS``, else 1."""
     value = os.environ.get(THREADS_ENV, "").strip()
     if not value:
-        return available_cpus()
+        return 1
     try:
         threads = int(value)
     except ValueError:
@@ -42,8 +41,3 @@ def solver_threads() -> int:
     if threads < 1:
         raise CwbpError(f"{THREADS_ENV}={value!r}: expected a whole number of threads >= 1")
     return threads
-
-
-def threads_per_worker(workers: int) -> int:
-    """Solver threads for each of ``workers`` concurrent planner processes (>= 1)."""
-    return max(1, available_cpus() // max(1, workers))

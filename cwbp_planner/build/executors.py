@@ -32,7 +32,6 @@ from typing import Any
 from cwbp_gym.dataset import Plan
 from cwbp_gym.errors import CwbpError, MissingDependencyError
 from cwbp_planner.build.jobs import JobSpec, describe_job_module, load_callable
-from cwbp_planner.threads import THREADS_ENV, threads_per_worker
 
 __all__ = ["Outcome", "ProcessExecutor", "RayExecutor", "SerialExecutor", "make_executor"]
 
@@ -89,10 +88,9 @@ def _watch_parent(parent: int) -> None:
     os._exit(3)  # the driver is gone (even by SIGKILL): do not linger
 
 
-def _worker_main(conn: mpc.Connection, job_fn: str, parent: int, threads: int = 1) -> None:
+def _worker_main(conn: mpc.Connection, job_fn: str, parent: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the driver's to handle
     faulthandler.enable()  # a native crash prints the Python stack it happened under
-    os.environ.setdefault(THREADS_ENV, str(threads))  # the user's setting wins
     threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
     try:
         fn = load_callable(job_fn)
@@ -151,7 +149,7 @@ class ProcessExecutor:
         parent_end, child_end = ctx.Pipe()
         proc = ctx.Process(
             target=_worker_main,
-            args=(child_end, job_fn, os.getpid(), threads_per_worker(self.workers)),
+            args=(child_end, job_fn, os.getpid()),
             daemon=True,
             name="cwbp-build-worker",
         )
@@ -245,7 +243,6 @@ class ProcessExecutor:
 def _ray_task(job_fn: str, spec: JobSpec, robot_model_hash: str) -> tuple[str, Any]:
     """One job on a Ray node; ("refused", why) when the node's robot model is not the
     driver's (another `example-robot-data` or `cwbp` there would plan another robot)."""
-    os.environ.setdefault(THREADS_ENV, "1")  # each task holds one CPU
     try:
         node_hash = _node_robot_model_hash(job_fn)
     except Exception as exc:

@@ -3,14 +3,11 @@ how a planner plugs in.
 
 A job spec is a pure value. Its canonical JSON hashes to `spec_hash`; the job id
 (`spec_hash[:16]`) and the planner's seed come from that hash, so results do not depend
-on which executor, worker or order ran them, given the same solver threads per process
-(`cwbp_planner.threads`: the process executor gives each worker CPUs // workers). Another
-thread count takes another floating-point path, and a plan that runs a few hundred SQP
-iterations can end elsewhere: obstructed_left_step's job ac144713bad11134, planned by a
-one-worker build (two threads) and in cwbp-g1-v8 by a two-worker build (one thread each),
-is feasible both times, with 67 and 50 polish iterations and joint positions up to 0.94 rad
-apart. A CSQP call that reaches its wall-clock cap (`Stage3Config.max_solve_time`) makes
-the plan depend on the machine's load as well.
+on which executor, worker or order ran them: every planner process runs the same solver
+threads (`cwbp_planner.threads`: one, unless ``CWBP_SOLVER_THREADS`` says otherwise; another
+thread count takes another floating-point path, and a plan can end elsewhere). A CSQP call
+that reaches its wall-clock cap (`Stage3Config.max_solve_time`) makes the plan depend on
+the machine's load as well.
 
 A planner plugs in as a module with two functions, named by import path
 (``package.module:run_job`` or ``/path/to/file.py:run_job``)::

@@ -17,7 +17,6 @@ import faulthandler
 import json
 import multiprocessing
 import multiprocessing.connection as mpc
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -29,7 +28,6 @@ from tqdm import tqdm
 from cwbp_gym.errors import CwbpError
 from cwbp_gym.registry import list_sequences, load_sequence, load_testbed
 from cwbp_planner.build.jobs import load_callable
-from cwbp_planner.threads import THREADS_ENV, threads_per_worker
 
 #: The paper's Table I (success out of 10, mean (std) solve time [s]); REFERENCE.md.
 PAPER_TABLE1: dict[str, dict[str, str]] = {
@@ -302,9 +300,8 @@ def _guarded_trial(fn: Callable[..., Trial], job: tuple) -> Trial:
         return _failed_trial(job, f"{type(exc).__name__}: {exc}")
 
 
-def _trial_process(conn, threads: int, trial_fn: str, job: tuple) -> None:
+def _trial_process(conn, trial_fn: str, job: tuple) -> None:
     faulthandler.enable()  # a native crash prints the Python stack it happened under
-    os.environ.setdefault(THREADS_ENV, str(threads))
     conn.send(_guarded_trial(load_callable(trial_fn), job))
 
 
@@ -315,19 +312,16 @@ def _run_in_processes(
     trial_fn: str = "cwbp_planner.pipeline.benchmark:run_trial",
 ) -> None:
     """Each trial ``trial_fn(config, sequence, base_xy)`` in its own spawned process,
-    ``workers`` at a time, each with its share of the CPUs as solver threads. A process
-    that dies (a crash in native code) or raises becomes a failed trial with the reason,
-    and the other trials go on."""
+    ``workers`` at a time (each with the solver threads of `cwbp_planner.threads`). A
+    process that dies (a crash in native code) or raises becomes a failed trial with the
+    reason, and the other trials go on."""
     ctx = multiprocessing.get_context("spawn")
-    threads = threads_per_worker(workers)
     pending, running = list(jobs), {}
     while pending or running:
         while pending and len(running) < workers:
             job = pending.pop(0)
             parent, child = ctx.Pipe(duplex=False)
-            proc = ctx.Process(
-                target=_trial_process, args=(child, threads, trial_fn, job), daemon=True
-            )
+            proc = ctx.Process(target=_trial_process, args=(child, trial_fn, job), daemon=True)
             proc.start()
             child.close()
             running[parent] = (proc, job)

@@ -8,7 +8,7 @@ import os
 from pathlib import Path
 
 from cwbp_planner.pipeline.benchmark import Trial
-from cwbp_planner.threads import THREADS_ENV
+from cwbp_planner.threads import solver_threads
 
 FAKE_TRIAL = f"{Path(__file__).resolve()}:run_trial"
 
@@ -18,5 +18,5 @@ def run_trial(config: str, sequence: str, base_xy) -> Trial:
         os._exit(6)
     if sequence == "raise":
         raise ValueError("no such spawn")
-    reason = f"threads={os.environ.get(THREADS_ENV)}"
+    reason = f"threads={solver_threads()}"
     return Trial(config, sequence, tuple(base_xy), True, reason, 1.0)

@@ -251,7 +251,7 @@ def test_benchmark_resume_keeps_earlier_trials_and_plans_only_the_rest(tmp_path,
 
 
 def test_benchmark_trial_processes_survive_crashes_and_errors(monkeypatch):
-    from cwbp_planner.threads import THREADS_ENV, threads_per_worker
+    from cwbp_planner.threads import THREADS_ENV
 
     monkeypatch.delenv(THREADS_ENV, raising=False)
     fake = str(Path(__file__).with_name("bench_fake_trial.py").resolve()) + ":run_trial"
@@ -263,7 +263,7 @@ def test_benchmark_trial_processes_survive_crashes_and_errors(monkeypatch):
     assert not by_seq["crash"].feasible and "exit code 6" in by_seq["crash"].reason
     assert not by_seq["raise"].feasible and "ValueError: no such spawn" in by_seq["raise"].reason
     for ok in ("hole_step_over", "stairs"):
-        assert by_seq[ok].feasible and by_seq[ok].reason == f"threads={threads_per_worker(2)}"
+        assert by_seq[ok].feasible and by_seq[ok].reason == "threads=1"
 
 
 def test_margin_plot_draws_the_full_pipelines_feasible_trials(tmp_path, monkeypatch):

@@ -1,5 +1,6 @@
-"""Solver threads: read from CWBP_SOLVER_THREADS, split across executor workers, applied to
-the crocoddyl problems Stage 3 builds."""
+"""Solver threads: one per planner process unless CWBP_SOLVER_THREADS says otherwise, the
+same in every executor worker whatever their number, applied to the crocoddyl problems
+Stage 3 builds."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ import pytest
 from cwbp_gym.errors import CwbpError
 from cwbp_planner.build.executors import ProcessExecutor
 from cwbp_planner.build.jobs import Target, expand_jobs
-from cwbp_planner.threads import THREADS_ENV, available_cpus, solver_threads, threads_per_worker
+from cwbp_planner.threads import THREADS_ENV, solver_threads
 
 
 def _module(name: str):
@@ -30,7 +31,7 @@ fake = _module("build_fake_job")
 
 def test_solver_threads_from_the_environment(monkeypatch):
     monkeypatch.delenv(THREADS_ENV, raising=False)
-    assert solver_threads() == available_cpus() >= 1
+    assert solver_threads() == 1
     monkeypatch.setenv(THREADS_ENV, "3")
     assert solver_threads() == 3
     for bad in ("0", "-1", "two"):
@@ -39,24 +40,18 @@ def test_solver_threads_from_the_environment(monkeypatch):
             solver_threads()
 
 
-def test_threads_per_worker_splits_the_cpus():
-    cpus = available_cpus()
-    assert threads_per_worker(1) == cpus
-    assert threads_per_worker(cpus) == 1
-    assert threads_per_worker(4 * cpus) == 1  # never 0
-
-
 def _worker_threads(workers: int) -> set[str]:
     specs = expand_jobs([Target.from_dict(fake.TARGETS[0])], trials=2, planner_config={})
     ex = ProcessExecutor(workers=workers, job_timeout=60, max_retries=0)
     return {o.message for o in ex.run(specs, probe.PROBE_JOB)}
 
 
-def test_process_workers_get_their_share_of_the_cpus(monkeypatch):
+def test_process_workers_run_one_thread_whatever_their_number(monkeypatch):
+    """A job's plan must not depend on how many workers shared the machine."""
     monkeypatch.delenv(THREADS_ENV, raising=False)
-    assert _worker_threads(2) == {f"RuntimeError: threads={threads_per_worker(2)}"}
+    assert _worker_threads(1) == _worker_threads(2) == {"RuntimeError: threads=1"}
     monkeypatch.setenv(THREADS_ENV, "3")  # the user's setting wins
-    assert _worker_threads(2) == {"RuntimeError: threads=3"}
+    assert _worker_threads(1) == _worker_threads(2) == {"RuntimeError: threads=3"}
 
 
 _PROBE = """

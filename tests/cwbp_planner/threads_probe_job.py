@@ -3,14 +3,13 @@ message of a deterministic error, so no plan needs to be built)."""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 from cwbp_planner.build.jobs import JobSpec
-from cwbp_planner.threads import THREADS_ENV
+from cwbp_planner.threads import solver_threads
 
 PROBE_JOB = f"{Path(__file__).resolve()}:run_job"
 
 
 def run_job(spec: JobSpec):
-    raise RuntimeError(f"threads={os.environ.get(THREADS_ENV)}")
+    raise RuntimeError(f"threads={solver_threads()}")
