@@ -1,13 +1,14 @@
 """CSQP pass-1 iteration time against solver threads and concurrent planner processes.
 
-A build or benchmark with ``--workers P`` runs P planner processes; crocoddyl's OpenMP
-loops (``calc``/``calcDiff``, CSQP's backward passes) default to every CPU in each. This
-script builds one Stage-3 pass-1 problem (the registry sequence ``--sequence`` from its
-testbed's nominal start, the full pipeline's first-attempt settings), then in P spawned
-processes at once, each with T threads (``CWBP_SOLVER_THREADS``), times ``--iters`` CSQP
-iterations from the seed. Prints one markdown table: s per iteration (mean over the
-processes), and the throughput (plans' iterations per second, all processes) relative to
-one process with one thread, measured in the same run.
+A build or benchmark with ``--workers P`` runs P planner processes, each with one solver
+thread unless ``CWBP_SOLVER_THREADS`` asks for more (crocoddyl's OpenMP loops:
+``calc``/``calcDiff``, CSQP's backward passes; `cwbp_planner.threads`). This script builds
+one Stage-3 pass-1 problem (the registry sequence ``--sequence`` from its testbed's nominal
+start, the full pipeline's first-attempt settings), then in P spawned processes at once,
+each with T threads (``CWBP_SOLVER_THREADS``), times ``--iters`` CSQP iterations from the
+seed. Prints one markdown table: s per iteration (mean over the processes), and the
+throughput (plans' iterations per second, all processes) relative to one process with one
+thread, measured in the same run.
 
     .venv/bin/python benchmarks/bench_solver_threads.py [--sequence obstructed_left_step]
         [--iters 4] [--configs 1x1,1x2,2x1,2x2]
