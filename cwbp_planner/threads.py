@@ -15,8 +15,8 @@ process runs one thread unless ``CWBP_SOLVER_THREADS`` says otherwise, and on on
 a plan is the same whichever executor, worker count or order ran it. The cost is small: one
 process alone ran a pass-1 CSQP iteration of obstructed_left_step in 0.80 s on one thread
 and 0.58 s on two (``benchmarks/bench_solver_threads.py --configs 1x1,1x2``), about 13 s
-of a `make run` plan's ~390 s; two processes at two threads each, on two cores, are
-slower than at one (2.17 s against 1.60 s).
+over pass 1's 60 iterations, the only threaded part of a plan; two processes at two
+threads each, on two cores, are slower than at one (2.17 s against 1.60 s).
 """
 
 from __future__ import annotations
