@@ -11,11 +11,19 @@ setup: $(STAMP)
 
 # torch==2.13.0 first: the CPU build that lies on these machines; a bare `torch`
 # requirement would otherwise pull a multi-GB CUDA build.
+# Then libmim-solvers is rebuilt for this CPU (cwbp_planner.native: CSQP's QP ~2x faster
+# than the baseline-x86-64 wheel; ~2 min); NATIVE_SOLVERS=0 keeps the wheel, and a build
+# that fails or does not pass its check leaves the wheel in place.
+NATIVE_SOLVERS ?= 1
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q torch==2.13.0
 	$(PY) -m pip install -q -e '.[all]'
+	@if [ "$(NATIVE_SOLVERS)" = 1 ]; then \
+	  $(VENV)/bin/cwbp-planner native-solvers --build \
+	    || echo "warning: the native libmim-solvers build failed; the PyPI wheel stays"; \
+	fi
 	touch $(STAMP)
 
 run: $(STAMP)

@@ -506,6 +506,41 @@ def _benchmark(a: argparse.Namespace) -> int:
     return 0
 
 
+def _native_solvers_arguments(p: argparse.ArgumentParser) -> None:
+    g = p.add_mutually_exclusive_group()
+    g.add_argument(
+        "--build",
+        action="store_true",
+        help="rebuild libmim-solvers from its PyPI sdist for this CPU (network, cmake and a "
+        "C++ compiler; about 2 min on 2 cores)",
+    )
+    g.add_argument(
+        "--wheel", action="store_true", help="reinstall the PyPI wheel of libmim-solvers"
+    )
+    p.add_argument("--jobs", type=int, default=None, help="compiler processes (default: every CPU)")
+
+
+@CLI.command(
+    "native-solvers",
+    help="which solver library this install runs; rebuild it for this CPU",
+    description="Print which libmim-solvers this environment loads (the PyPI wheel, built "
+    "for baseline x86-64, or a native build). --build compiles it from its sdist with "
+    "-march=native (CSQP's QP about 2x faster here), checks it against crocoddyl's FDDP and "
+    "keeps the wheel on any failure; --wheel goes back to the wheel.",
+    arguments=_native_solvers_arguments,
+)
+def _native_solvers(a: argparse.Namespace) -> int:
+    from cwbp_planner import native
+
+    if a.build:
+        print(f"building {native.PACKAGE} for this CPU ({native.CXXFLAGS}) ...", flush=True)
+        native.build_native(jobs=a.jobs)
+    elif a.wheel:
+        native.restore_wheel()
+    print(native.describe_solver_build())
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``cwbp-planner`` argument parser."""
     return CLI.build_parser()
