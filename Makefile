@@ -5,25 +5,17 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: run test test-slow bench lint setup clean
+.PHONY: run test test-slow bench lint setup clean native-solvers
 
 setup: $(STAMP)
 
 # torch==2.13.0 first: the CPU build that lies on these machines; a bare `torch`
 # requirement would otherwise pull a multi-GB CUDA build.
-# Then libmim-solvers is rebuilt for this CPU (cwbp_planner.native: CSQP's QP ~2x faster
-# than the baseline-x86-64 wheel; ~2 min); NATIVE_SOLVERS=0 keeps the wheel, and a build
-# that fails or does not pass its check leaves the wheel in place.
-NATIVE_SOLVERS ?= 1
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q torch==2.13.0
 	$(PY) -m pip install -q -e '.[all]'
-	@if [ "$(NATIVE_SOLVERS)" = 1 ]; then \
-	  $(VENV)/bin/cwbp-planner native-solvers --build \
-	    || echo "warning: the native libmim-solvers build failed; the PyPI wheel stays"; \
-	fi
 	touch $(STAMP)
 
 run: $(STAMP)
@@ -39,6 +31,13 @@ test-slow: $(STAMP)
 bench: $(STAMP)
 	$(PY) -m pytest -q -m slow
 	@for b in benchmarks/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+
+# libmim-solvers rebuilt for this CPU (cwbp_planner.native): an SQP iteration in 0.5-0.67x
+# the wheel's time, ~2 min to build. Not part of the install: the wheel's plans are the
+# same on every x86-64 machine (the shipped dataset's, `make run`'s), a native build's are
+# this CPU's own. A build that fails or fails its check leaves the wheel in place.
+native-solvers: $(STAMP)
+	$(VENV)/bin/cwbp-planner native-solvers --build
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -7,8 +7,8 @@ ratio to the wheel, and how far the two libraries' iterates end apart.
     .venv/bin/python benchmarks/bench_native_solvers.py [--sequences hole_step_over]
         [--iterations 8] [--repeats 2]
 
-Needs the native build installed (``cwbp-planner native-solvers --build``, which `make`
-runs) and the wheel's library it kept (`cwbp_planner.native.wheel_library_dir`).
+Needs the native build installed (``make native-solvers``) and the wheel's library it
+kept (`cwbp_planner.native.wheel_library_dir`); prints a line and does nothing without.
 """
 
 from __future__ import annotations
@@ -104,7 +104,8 @@ def main() -> None:
 
     build = solver_build()
     if not build.native:
-        raise SystemExit("the native build is not installed: cwbp-planner native-solvers --build")
+        print("skipped: the native libmim-solvers is not installed (make native-solvers)")
+        return
     wheel_dir = wheel_library_dir(build.library)
     if not (wheel_dir / build.library.name).exists():
         raise SystemExit(f"the wheel's library is not in {wheel_dir}")

@@ -525,8 +525,9 @@ def _native_solvers_arguments(p: argparse.ArgumentParser) -> None:
     help="which solver library this install runs; rebuild it for this CPU",
     description="Print which libmim-solvers this environment loads (the PyPI wheel, built "
     "for baseline x86-64, or a native build). --build compiles it from its sdist with "
-    "-march=native (CSQP's QP about 2x faster here), checks it against crocoddyl's FDDP and "
-    "keeps the wheel on any failure; --wheel goes back to the wheel.",
+    "-march=native (an SQP iteration in 0.5-0.67x the wheel's time here), checks it against "
+    "crocoddyl's FDDP and keeps the wheel on any failure; --wheel goes back to the wheel. A "
+    "native build rounds differently: its plans are its CPU's, not the wheel's.",
     arguments=_native_solvers_arguments,
 )
 def _native_solvers(a: argparse.Namespace) -> int:

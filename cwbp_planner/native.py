@@ -6,7 +6,8 @@ about two thirds of its time, run two doubles per instruction. `build_native` re
 ``libmim-solvers`` (the C++ library; the ``mim-solvers`` Python bindings stay the wheel's)
 from its sdist with ``-march=native`` into the running environment. On this project's
 2-core AMD EPYC machine a pass-1 CSQP iteration of hole_step_over (301 knots) takes 0.40 s
-against the wheel's 0.80 s, its QP 0.27 s against 0.63 s
+against the wheel's 0.80 s with the other core idle (its QP 0.27 s against 0.63 s), and
+0.60-0.67x the wheel's time beside another planner process
 (``benchmarks/bench_native_solvers.py``).
 
 ABI. The rebuilt library shares Eigen objects with the wheels' crocoddyl and pinocchio,
@@ -15,14 +16,17 @@ its heap alignment at 32 or 64 bytes and then allocates through its own aligned 
 whose free reads an offset stored before the block: a plain ``-march=native`` build frees
 crocoddyl's vectors through that offset and crashes in ``SolverCSQP``'s constructor.
 ``EIGEN_MAX_ALIGN_BYTES=16`` and ``EIGEN_MALLOC_ALREADY_ALIGNED=1`` keep the wheels'
-alignment and allocator (`CXXFLAGS`); the same flags without ``-march=native`` give the
+alignment and allocator (`CXXFLAGS`). A rebuild without ``-march=native`` gives the
 wheel's iterates bit for bit, and `build_native` checks the rebuilt library against
 crocoddyl's own solver before it keeps it (`smoke_check`).
 
 Floating point. FMA and wider vectors round differently: after 8 pass-1 iterations the
-iterates differ from the wheel's by ~1e-7, and a plan of a few hundred SQP iterations can
-end elsewhere (as with another thread count, `cwbp_planner.threads`). A plan is the same on
-one install; `solver_build` says which library an install runs, and the benchmarks print it.
+iterates differ from the wheel's by 1e-9 to 1e-7, and a plan of a few hundred SQP
+iterations can end elsewhere (as with another thread count, `cwbp_planner.threads`):
+``make run``'s job, feasible in 271 s with the wheel, ended infeasible (dynamics defect
+1.9e-3) in 611 s with the native build. So the build is opt-in (``make native-solvers``):
+the wheel's plans are the same on every x86-64 machine, a native build's are its CPU's.
+`solver_build` says which library a process runs, and the benchmarks print it.
 """
 
 from __future__ import annotations
