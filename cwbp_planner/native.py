@@ -74,7 +74,7 @@ _MARKER = "native-solvers.json"
 
 @dataclass(frozen=True)
 class SolverBuild:
-    """Which ``libmim-solvers`` an environment loads.
+    """Which ``libmim-solvers`` a process runs.
 
     ``native`` is True when the installed library is the one `build_native` compiled (its
     sha256 matches the marker written then); ``cxxflags`` and ``cpu`` are that build's.
