@@ -26,13 +26,11 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")  # before libgomp loads (pinocchio
 import numpy as np
 
 from cwbp_gym.registry import load_sequence, load_testbed
-from cwbp_planner.guides.schedule import start_pose
 from cwbp_planner.pipeline import pipeline_config
 from cwbp_planner.pipeline.baselines import build_guide
-from cwbp_planner.pipeline.plan import stage3_problem
+from cwbp_planner.pipeline.plan import stage3_inputs, stage3_problem
 from cwbp_planner.stage3 import RobotContext
 from cwbp_planner.stage3.csqp import build_shooting_problem, make_solver
-from cwbp_planner.stage3.testbed import environment_obstacles, stage3_phases
 
 #: (limit_rows, rho_update_interval, equality_qp_initial_guess); the first is shipped.
 SETTINGS = [
@@ -54,10 +52,8 @@ def main() -> None:
     seq = load_sequence(args.sequence)
     tb = load_testbed(seq.testbed)
     xy = np.asarray(tb.start.base_xy, float)
-    q0, _ = start_pose(tb, xy)
-    obstacles = environment_obstacles(tb)
+    q0, phases, obstacles = stage3_inputs(tb, seq, xy)
     ctx = RobotContext.build(obstacles, tb.joint_limits)
-    phases = stage3_phases(tb, seq, np.zeros(3))
     problem = stage3_problem(ctx, cfg.stage3, q0, phases, build_guide(tb, seq, xy, cfg), obstacles)
     ts = problem.knot_times(cfg.stage3.dt)
     xs0 = [np.asarray(problem.state_reference(t)) for t in ts]

@@ -30,21 +30,17 @@ def _problem(sequence: str):
     import numpy as np
 
     from cwbp_gym.registry import load_sequence, load_testbed
-    from cwbp_planner.guides.schedule import start_pose
     from cwbp_planner.pipeline import pipeline_config
     from cwbp_planner.pipeline.baselines import build_guide
-    from cwbp_planner.pipeline.plan import stage3_problem
+    from cwbp_planner.pipeline.plan import stage3_inputs, stage3_problem
     from cwbp_planner.stage3 import RobotContext
-    from cwbp_planner.stage3.testbed import environment_obstacles, stage3_phases
 
     seq = load_sequence(sequence)
     tb = load_testbed(seq.testbed)
     cfg = pipeline_config("full")
     base_xy = np.asarray(tb.start.base_xy, float)
     guide = build_guide(tb, seq, base_xy, cfg)
-    q0, _ = start_pose(tb, base_xy)
-    phases = stage3_phases(tb, seq, np.zeros(3))
-    obstacles = environment_obstacles(tb)
+    q0, phases, obstacles = stage3_inputs(tb, seq, base_xy)
     ctx = RobotContext.build(obstacles, tb.joint_limits)
     return stage3_problem(ctx, cfg.stage3, q0, phases, guide, obstacles), cfg.stage3, ctx
 

@@ -265,8 +265,9 @@ def build_native(python: str = sys.executable, jobs: int | None = None) -> Solve
     records its sha256. On a failed build the wheel stays; on a failed check it is
     reinstalled. Raises `CwbpError` in both cases, naming the log.
     """
-    if solver_build().native:
-        return solver_build()
+    current = solver_build()
+    if current.native:
+        return current
     missing = [t for t in ("cmake", "c++") if shutil.which(t) is None]
     if missing:
         raise CwbpError(f"cannot build {PACKAGE}: {', '.join(missing)} not on PATH")
