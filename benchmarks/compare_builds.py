@@ -6,7 +6,9 @@ from its dataset file or, while it runs, from its journal folder (``OUT.parts``)
 
 Job ids hash the job spec (testbed, sequence, spawn, planner configuration), so two builds
 of one planner configuration pair up whatever solver library or machine made them: the
-table is how the plans of one set of jobs moved between them.
+table is how the plans of one set of jobs moved between them. Builds of two planner
+configurations share no job id; ``--pair spawn`` pairs their plans by sequence, knee
+style and spawn position instead.
 """
 
 from __future__ import annotations
@@ -18,10 +20,18 @@ from pathlib import Path
 from cwbp_gym.dataset import Plan, iter_plans
 
 
-def plans_of(source: Path) -> dict[str, Plan]:
-    """Job id -> plan of a dataset file or of every ``*.h5`` in a journal folder."""
+def plans_of(source: Path, pair: str = "job") -> dict[str, Plan]:
+    """Job id (``pair`` "job") or sequence, knee style and spawn ("spawn") -> plan of a
+    dataset file or of every ``*.h5`` in a journal folder."""
     files = sorted(source.glob("*.h5")) if source.is_dir() else [source]
-    return {p.job_id: p for f in files for p in iter_plans(f)}
+    return {_key(p, pair): p for f in files for p in iter_plans(f)}
+
+
+def _key(p: Plan, pair: str) -> str:
+    if pair == "job":
+        return p.job_id
+    x, y = p.initial_base_xy
+    return f"{p.sequence}/{p.knee_style}/{x:+.4f},{y:+.4f}"
 
 
 def _verdict(p: Plan) -> str:
@@ -32,18 +42,22 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("a", type=Path, help="the first build (file or journal folder)")
     ap.add_argument("b", type=Path, help="the second build")
+    ap.add_argument(
+        "--pair", choices=("job", "spawn"), default="job",
+        help="pair plans by job id, or by sequence, knee style and spawn [m]",
+    )  # fmt: skip
     args = ap.parse_args()
-    a, b = plans_of(args.a), plans_of(args.b)
+    a, b = plans_of(args.a, args.pair), plans_of(args.b, args.pair)
     both = sorted(set(a) & set(b), key=lambda j: (a[j].sequence, tuple(a[j].initial_base_xy)))
     print(f"{len(both)} jobs in both ({len(a)} in {args.a}, {len(b)} in {args.b})\n")
-    print("| sequence | spawn [m] | job | A | A [s] | B | B [s] | B / A |")
+    print("| sequence | spawn [m] | job (B) | A | A [s] | B | B [s] | B / A |")
     print("|---|---|---|---|---|---|---|---|")
     for j in both:
         pa, pb = a[j], b[j]
         x, y = pa.initial_base_xy
         ta, tb = pa.total_solve_time, pb.total_solve_time
         print(
-            f"| {pa.sequence} | ({x:+.4f}, {y:+.4f}) | {j} | {_verdict(pa)} | {ta:.0f} | "
+            f"| {pa.sequence} | ({x:+.4f}, {y:+.4f}) | {pb.job_id} | {_verdict(pa)} | {ta:.0f} | "
             f"{_verdict(pb)} | {tb:.0f} | {tb / ta:.2f} |"
         )
     print("\n| sequence | jobs | feasible A | feasible B | median A [s] | median B [s] "

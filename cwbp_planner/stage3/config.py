@@ -271,6 +271,18 @@ class Stage3Config:
     #: search); normal passes take 20-130 s here. It makes a capped plan depend on the
     #: machine's speed; plans that finish under it do not.
     max_solve_time: float = 240.0
+    #: A chunked run (the polish) ends after this many solve calls in a row that accepted
+    #: no step (`csqp.run_csqp`; 0 = until ``max_solve_time``). Each such call costs about
+    #: an iteration (2.4-2.9 s here, mostly its QP). Re-polishing `cwbp-g1-v8`'s 13
+    #: polishable failures from their stored ends without a limit
+    #: (`benchmarks/bench_polish.py`), 6 polishes spent 71-241 s of their 240 s in such
+    #: calls; 3 accepted nothing in 81-86 calls, and one of them (obstructed_left_step
+    #: 6e5614d4) got one step at its 85th call in one run and none in 81 in another: what
+    #: spinning finds depends on how many calls fit under the cap. Runs of up to 4 idle
+    #: calls were followed by steps (obstructed_right_step e4b0710d); with 5, the same
+    #: verdicts as without a limit on 5 of those 6 jobs (not 6e5614d4), in 17-235 s instead
+    #: of 249-493 s. With 500 ADMM iterations a QP, 6e5614d4 and 7eb604f1 still took none.
+    max_idle_calls: int = 5
     early_stop_gap: float = 1e-3
     early_stop_cost_rtol: float = 1e-3
     #: Polish (`polish.polish_stage3`): a plan that fails the independent check by a
@@ -290,8 +302,10 @@ class Stage3Config:
     #: it ended 10 cm deep (919 s in all). The polish stops early (`early_stop_gap` /
     #: `early_stop_cost_rtol`); 100 iterations because hole_step_on from (0.036, -0.047)
     #: went from gaps 9.9 to defect 3.6e-2 in 60 and 1.5e-3 in 88 (the 240 s cap).
-    #: `polish.polish_plan` runs a second polish where the first helped and is still
-    #: worth one, or ran into pairs.
+    #: `polish.polish_plan` runs another polish, up to ``polish_rounds`` in all, while the
+    #: last one helped and the plan is still worth one, or ran into pairs. Three: the
+    #: tilted stairs 08f47726, stored by `cwbp-g1-v8` after two polishes with defect
+    #: 3.0e-3, was feasible after one more (30 iterations, 221-231 s).
     #: ``polish_gate_penetration`` [m] is twice the accepted penetration (the polish holds
     #: each pair to the accepted one): with the gate at the accepted penetration, the
     #: tilted stairs from (0.023, -0.013) ended its collision pass 4.0 cm deep with gaps
@@ -299,6 +313,7 @@ class Stage3Config:
     #: that ends deeper than this (and than its start) is retried with the pairs it ran
     #: into.
     polish_iters: int = 100
+    polish_rounds: int = 3
     polish_early_stop_every: int = 10
     polish_below: float = 10.0
     polish_penetration: float = PENETRATION_TOL

@@ -37,6 +37,9 @@ class PassStats:
     stopped_feasible: bool = False  # ended by the independent feasibility check
     rolled_out: bool = False  # its plan is the closed-loop rollout of an iterate (no gaps)
     diverged: bool = False  # ended when its cost ran away (``diverge_ratio``)
+    idle_calls: int = 0  # chunked solve calls that accepted no step
+    idle_time: float = 0.0  # [s] spent in them
+    calls: list[int] = field(default_factory=list)  # steps each solve call accepted
 
 
 @dataclass
@@ -157,7 +160,7 @@ def run_csqp(
     if callbacks:
         solver.setCallbacks(callbacks)
     t0 = time.perf_counter()
-    done, previous, converged = 0, None, False
+    done, previous, converged, idle_run = 0, None, False, 0
     while done < max_iter:
         n = max_iter - done if chunk <= 0 else min(chunk, max_iter - done)
         left = cfg.max_solve_time - (time.perf_counter() - t0)
@@ -171,21 +174,32 @@ def run_csqp(
             lm.update(solver, before)
             done += 1  # a call that accepts no step costs its QP too
         else:
+            started = time.perf_counter()
             converged = bool(solver.solve(list(xs), list(us), n, False, _reginit(cfg.csqp_reg)))
             done += int(solver.iter)
+            stats.calls.append(int(solver.iter))
+            if solver.iter == 0 and not converged:
+                stats.idle_calls += 1
+                stats.idle_time += time.perf_counter() - started
+                idle_run += 1
+            else:
+                idle_run = 0
         if (callback is not None and callback.fired) or (divergence and divergence.diverged):
             break
         if converged or (chunk <= 0 and lm is None):
+            break
+        if 0 < cfg.max_idle_calls <= idle_run:
+            log.info("CSQP: stopped after %d calls that accepted no step", idle_run)
             break
         if lm is not None and (chunk <= 0 or done % chunk):
             xs, us = solver.xs, solver.us
             continue
         # A call that accepted no step is called again from the same point: the QP's
-        # ADMM duals and rho carry over, so each call runs ``max_qp_iters`` more ADMM
-        # iterations on the same QP until its step passes the line search (the tilted
-        # stairs from (-0.046, -0.019) was polished feasible in 60 iterations after such
-        # calls; stopped at the first, it stayed infeasible); one that never passes spins
-        # until the time cap.
+        # ADMM duals carry over (rho and z restart), so each call runs ``max_qp_iters``
+        # more ADMM iterations on the same QP until its step passes the line search (the
+        # tilted stairs from (-0.046, -0.019) was polished feasible in 60 iterations
+        # after such calls; stopped at the first, it stayed infeasible), up to
+        # ``cfg.max_idle_calls`` in a row.
         xs, us = solver.xs, solver.us
         cost = float(solver.cost)
         if early_stop and _stalled(cfg, previous, cost, solver.gap_norm, solver.constraint_norm):
@@ -204,9 +218,12 @@ def run_csqp(
     stats.gap_norm = float(solver.gap_norm)
     result = (plan.xs, plan.us) if plan is not None else solution(solver)
     log.info(
-        "CSQP: %d iterations in %.1f s, converged %s, KKT %.2e, constraints %.2e, gaps %.2e",
+        "CSQP: %d iterations in %.1f s (%d idle calls, %.1f s), converged %s, KKT %.2e, "
+        "constraints %.2e, gaps %.2e",
         stats.iterations,
         stats.solve_time,
+        stats.idle_calls,
+        stats.idle_time,
         stats.converged,
         stats.kkt,
         stats.constraint_norm,

@@ -3,7 +3,7 @@ by a little, and the policy that decides when to run it and which result to keep
 
 `polish_stage3` runs one polish (pass-2 costs, merit line search, tighter QPs, the pairs
 near the plan's own trajectory hard and held where they are); `polish_plan` runs it up to
-twice and keeps the best of the plan and its polishes by the independent check
+``polish_rounds`` times and keeps the best of the plan and its polishes by the independent check
 (`feasibility.check_plan`), measured by `violation`.
 """
 
@@ -120,14 +120,16 @@ def polish_plan(
     result: Stage3Result,
     report: FeasibilityReport,
 ) -> tuple[Stage3Result, FeasibilityReport]:
-    """`polish_stage3` ``result``, then once more: from the same start with the pairs it
-    ran into too when it ended deeper than ``polish_penetration`` (and than its start),
-    or from its own end when it got better and is still worth a polish. Returns the best
-    of ``result`` and the polishes by the independent check, its passes recording each
-    polish ("polish", "polish2"; ``rejected`` unless kept)."""
+    """`polish_stage3` ``result``, then again, up to ``cfg.polish_rounds`` polishes in
+    all: from the same start with the pairs it ran into too when it ended deeper than
+    ``polish_penetration`` (and than its start), or from its own end when it got better
+    and is still worth a polish; a polish that did neither ends the rounds. Returns the
+    best of ``result`` and the polishes by the independent check, its passes recording
+    each polish ("polish", "polish2", ...; ``rejected`` unless kept)."""
     tried = []
     start, start_report, also = result, report, None
-    for name in ("polish", "polish2"):
+    names = ["polish", *(f"polish{i}" for i in range(2, cfg.polish_rounds + 1))]
+    for name in names:
         polished = polish_stage3(problem, cfg, ctx, start, also=also)
         stats = polished.passes.pop("polish")
         rep = check_result(ctx, problem, polished, cfg)

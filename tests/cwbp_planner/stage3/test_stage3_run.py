@@ -48,14 +48,29 @@ CFG = dataclasses.replace(Stage3Config(), early_stop_every=10, max_solve_time=5.
 
 
 def test_run_calls_again_after_a_call_that_accepts_no_step():
-    # Each call runs more ADMM iterations on the same QP (mim-solvers keeps its duals
-    # and rho), which is what lets a rejected first step pass later.
+    # Each call runs more ADMM iterations on the same QP (mim-solvers keeps its duals),
+    # which is what lets a rejected first step pass later.
     solver = FakeSolver([10, 0, 0, 10])
     stats = PassStats()
     run_csqp(solver, [0.0], [0.0], 30, stats, CFG)
     assert solver.calls == 5  # 10, 0, 0, 10, 10
     assert stats.iterations == 30
+    assert stats.idle_calls == 2 and stats.idle_time >= 0.0
     assert not stats.converged
+
+
+def test_idle_call_budget_ends_a_run_after_that_many_rejections_in_a_row():
+    """With ``max_idle_calls`` 2, two rejected calls in a row end the run (its iterate
+    is the last accepted one); one rejection between accepted chunks does not; without
+    the budget a run that never accepts a step again spins to the time cap."""
+    cfg = dataclasses.replace(CFG, max_idle_calls=2)
+    solver, stats = FakeSolver([10, 0, 10, 0, 0, 10]), PassStats()
+    run_csqp(solver, [0.0], [0.0], 60, stats, cfg)
+    assert solver.calls == 5 and stats.iterations == 20 and stats.idle_calls == 3
+    cfg = dataclasses.replace(CFG, max_solve_time=0.05, max_idle_calls=0)
+    solver, stats = FakeSolver([10, 0]), PassStats()
+    run_csqp(solver, [0.0], [0.0], 60, stats, cfg)
+    assert stats.iterations == 10 and solver.calls > 10 and stats.idle_calls == solver.calls - 1
 
 
 def test_run_spends_the_budget_in_chunks_while_steps_are_accepted():
