@@ -236,9 +236,11 @@ def smoke_check(python: str = sys.executable, env: dict[str, str] | None = None)
 
 
 def restore_wheel(python: str = sys.executable, version: str | None = None) -> None:
-    """Reinstall the PyPI wheel of ``libmim-solvers`` (network) and drop the marker."""
+    """Reinstall the PyPI wheel of ``libmim-solvers`` (from the package index) and drop
+    the marker. Raises `CwbpError` when pip cannot; the installed library is then pip's
+    to say (it leaves the old one on a failed download)."""
     v = version or metadata.version(PACKAGE)
-    subprocess.run(
+    r = subprocess.run(
         [
             python,
             "-m",
@@ -251,8 +253,14 @@ def restore_wheel(python: str = sys.executable, version: str | None = None) -> N
             ":all:",
             f"{PACKAGE}=={v}",
         ],
-        check=True,
+        check=False,
     )
+    if r.returncode:
+        raise CwbpError(
+            f"reinstalling the PyPI wheel {PACKAGE}=={v} failed (pip exit code {r.returncode}): "
+            "it needs the package index; `cwbp-planner native-solvers` says which library "
+            "is installed"
+        )
     (_state_dir(_library(v)) / _MARKER).unlink(missing_ok=True)
 
 

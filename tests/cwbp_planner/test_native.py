@@ -145,3 +145,10 @@ def test_a_checked_build_is_recorded_and_not_rebuilt(fake_install, monkeypatch):
     assert (native.wheel_library_dir(lib) / lib.name).read_bytes() == b"wheel library"
     native.build_native(python="/py")  # already native: no second build
     assert len(calls) == 1
+
+
+def test_restore_wheel_names_a_failed_pip_call():
+    """A pip that fails (no package index) is a `CwbpError` naming the package and pip's
+    exit code, not a traceback."""
+    with pytest.raises(CwbpError, match=r"libmim-solvers==0\.3\.0 failed \(pip exit code 1\)"):
+        native.restore_wheel(python="/bin/false", version="0.3.0")
