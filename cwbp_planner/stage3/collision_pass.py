@@ -215,9 +215,10 @@ def falls_back_to_pass1(ctx, cfg, problem, ts, st: PassStats, gap1: float, xs, a
 
 def solve_pass2(ctx, cfg: Stage3Config, problem, ts, xs1, us1, passes: dict[str, PassStats]):
     """The collision pass from pass 1's ``(xs1, us1)``: one linearised pull-out, then (if
-    CSQP ends far from consistent) the continuation; the attempt with the smaller gaps +
-    violation is kept, the other marked rejected; then the active-set rounds and the
-    fallback to pass 1. Returns ``(xs, us)``, or None when no pair is near."""
+    CSQP ends far from consistent) the continuation (``pass2_pull_out`` False: the
+    continuation alone); the attempt with the smaller gaps + violation is kept, the other
+    marked rejected; then the active-set rounds and the fallback to pass 1. Returns
+    ``(xs, us)``, or None when no pair is near."""
     active = active_collision_pairs(ctx, cfg, problem, ts, np.asarray(xs1))
     n_active = sum(len(a) for a in active)
     if not n_active:
@@ -225,7 +226,10 @@ def solve_pass2(ctx, cfg: Stage3Config, problem, ts, xs1, us1, passes: dict[str,
     cfg2 = pass2_config(cfg)
     gap1 = passes["pass1"].gap_norm if "pass1" in passes else np.inf
     tried = []
-    for name, rounds in (("pass2", 1), ("pass2_continuation", cfg.collision_rounds)):
+    attempts = [("pass2", 1), ("pass2_continuation", cfg.collision_rounds)]
+    if not cfg.pass2_pull_out and cfg.collision_rounds > 1:
+        attempts = attempts[1:]
+    for name, rounds in attempts:
         if tried and (rounds <= 1 or _consistent(tried[-1][1], cfg.pass2_retry_gap)):
             break
         st = passes.setdefault(name, PassStats(collision_constraints=n_active))
@@ -236,7 +240,7 @@ def solve_pass2(ctx, cfg: Stage3Config, problem, ts, xs1, us1, passes: dict[str,
     _, st, xs, us = best
     for other in tried:
         other[1].rejected = other is not best
-    rounds = 1 if best is tried[0] else cfg.collision_rounds
+    rounds = 1 if best[1] is passes.get("pass2") else cfg.collision_rounds
     for r in range(1, cfg.active_set_rounds + 1):
         better = active_set_round(
             ctx, cfg, cfg2, problem, ts, (xs1, us1), st, xs, active, rounds, passes, r

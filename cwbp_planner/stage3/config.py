@@ -106,6 +106,10 @@ class Stage3Config:
     collision_rounds: int = 3
     collision_round_iters: int = 8
     pass2_retry_gap: float = 1e-2
+    #: Whether pass 2 first tries the one-round pull-out (every bound at once,
+    #: ``max_iter_pass2`` iterations) before the continuation; False: the continuation
+    #: only (``collision_rounds`` > 1), or the pull-out only when ``collision_rounds`` is 1.
+    pass2_pull_out: bool = True
     #: Active-set rounds of pass 2 (`collision_pass.active_set_round`): 1 = once, when a pair
     #: pass 2 did not constrain ends deeper than the accepted penetration, solve pass 2
     #: again with the pairs near its plan too; 0 = never.
