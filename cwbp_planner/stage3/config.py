@@ -109,7 +109,14 @@ class Stage3Config:
     #: Whether pass 2 first tries the one-round pull-out (every bound at once,
     #: ``max_iter_pass2`` iterations) before the continuation; False: the continuation
     #: only (``collision_rounds`` > 1), or the pull-out only when ``collision_rounds`` is 1.
-    pass2_pull_out: bool = True
+    #: Off: the pull-out never ended consistent in `cwbp-g1-v8` (the continuation ran in all
+    #: 47 plans), and both start from pass 1, so without it a plan whose continuation was
+    #: kept is the same plan, 40 SQP iterations sooner. Trials 0-1 of the four hole and
+    #: obstructed sequences, both ways side by side: 8 of 8 feasible both ways, 5 plans
+    #: bit-identical, median 0.83x the time (0.66-1.03x); the two v8 plans that kept their
+    #: pull-out (hole_step_over trial 4, obstructed_left_step trial 5) are feasible from the
+    #: continuation alone (`docs/benchmark/stage3_speed.md`).
+    pass2_pull_out: bool = False
     #: Active-set rounds of pass 2 (`collision_pass.active_set_round`): 1 = once, when a pair
     #: pass 2 did not constrain ends deeper than the accepted penetration, solve pass 2
     #: again with the pairs near its plan too; 0 = never.

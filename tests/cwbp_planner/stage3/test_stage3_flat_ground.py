@@ -121,7 +121,8 @@ def test_pass_two_reduces_penetration_of_pass_one(ctx, colliding):
     # guide and the reference alike, comes out only from 2.8 to 2.7 cm.
     cfg2 = dataclasses.replace(cfg1, self_collision=True, max_iter_pass2=80)
     both = solve_stage3(problem, cfg2, ctx)
-    assert both.passes["pass2"].collision_constraints > 0
+    kept = [s for n, s in both.passes.items() if n.startswith("pass2") and not s.rejected]
+    assert kept and kept[0].collision_constraints > 0
     after = check_plan(ctx, problem, both.t, both.xs, both.us, gains=cfg2.contact_gains, dt=cfg2.dt)
     # Within the check's tolerance (pass 2 stops at the first plan the check accepts).
     assert after.max_penetration <= PENETRATION_TOL < before.max_penetration

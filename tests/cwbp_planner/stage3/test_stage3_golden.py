@@ -20,7 +20,7 @@ GOLDEN = Path(__file__).parents[1] / "golden" / "stage3_flat_ground.npz"
 
 def test_stage3_reproduces_its_golden_result(golden):
     got = golden("stage3_flat_ground")
-    assert got["iter_pass2"] > 0  # the case exercises the collision pass
+    assert got["iter_pass2_continuation"] > 0  # the case exercises the collision pass
 
 
 def test_the_native_solver_build_reaches_the_golden_result(golden_native):

@@ -45,11 +45,15 @@ def _solve(cfg: Stage3Config):
     return float(xs[0][0]), passes
 
 
+PULL_OUT = dataclasses.replace(Stage3Config(), pass2_pull_out=True)
+
+
 def test_pull_out_then_continuation_keeps_the_smaller_gaps(fake):
-    """The default: the pull-out, then (its gaps 0.5 > 1e-2) the 3-round continuation;
-    the continuation's smaller gaps win, and the active-set round gets its 3 rounds."""
+    """With the pull-out: it runs first, then (its gaps 0.5 > 1e-2) the 3-round
+    continuation; the continuation's smaller gaps win, and the active-set round gets its
+    3 rounds."""
     fake["gaps"] = {1: 0.5, 3: 0.2}
-    kept, passes = _solve(Stage3Config())
+    kept, passes = _solve(PULL_OUT)
     assert fake["rounds"] == [1, 3] and kept == 3.0
     assert passes["pass2"].rejected and not passes["pass2_continuation"].rejected
     assert fake["active_set_rounds"] == [3]
@@ -57,16 +61,17 @@ def test_pull_out_then_continuation_keeps_the_smaller_gaps(fake):
 
 def test_a_consistent_pull_out_needs_no_continuation(fake):
     fake["gaps"] = {1: 1e-3, 3: 0.0}
-    kept, passes = _solve(Stage3Config())
+    kept, passes = _solve(PULL_OUT)
     assert fake["rounds"] == [1] and kept == 1.0 and "pass2_continuation" not in passes
     assert fake["active_set_rounds"] == [1]
 
 
-def test_without_the_pull_out_only_the_continuation_runs(fake):
-    """``pass2_pull_out`` False: no 40-iteration pull-out first; with one round (no
-    continuation to run instead) the pull-out stays."""
+def test_the_default_runs_the_continuation_alone(fake):
+    """The shipped ``pass2_pull_out`` False: no 40-iteration pull-out first; with one round
+    (no continuation to run instead) the pull-out stays."""
+    assert not Stage3Config().pass2_pull_out
     fake["gaps"] = {1: 1e-3, 3: 0.5}
-    kept, passes = _solve(dataclasses.replace(Stage3Config(), pass2_pull_out=False))
+    kept, passes = _solve(Stage3Config())
     assert fake["rounds"] == [3] and kept == 3.0 and "pass2" not in passes
     assert not passes["pass2_continuation"].rejected and fake["active_set_rounds"] == [3]
     fake["rounds"].clear()
