@@ -16,7 +16,6 @@ this is the polish round a longer `polish_plan` would run next, from the same nu
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import logging
 import time
@@ -29,6 +28,7 @@ from cwbp_gym.dataset import iter_plans
 
 
 def _parse_overrides(items: list[str]) -> dict[str, str]:
+    """``--set NAME=VALUE`` items as {Stage3Config field: value text}."""
     out = {}
     for item in items:
         key, sep, value = item.partition("=")
@@ -38,26 +38,11 @@ def _parse_overrides(items: list[str]) -> dict[str, str]:
     return out
 
 
-def _typed(cfg, overrides: dict[str, str]) -> dict:
-    fields = {f.name: f for f in dataclasses.fields(cfg)}
-    typed = {}
-    for key, value in overrides.items():
-        if key not in fields:
-            raise SystemExit(f"--set {key}: Stage3Config has no such field")
-        current = getattr(cfg, key)
-        if value == "None":
-            typed[key] = None
-        elif isinstance(current, bool):
-            typed[key] = value.lower() in ("1", "true", "yes")
-        else:
-            typed[key] = type(current if current is not None else 0.0)(value)
-    return typed
-
-
 def polish_job(source: str, job_id: str, overrides: dict[str, str]) -> dict | None:
     """Re-polish one stored plan; None when it is feasible or not worth a polish."""
     from cwbp_gym.registry import load_sequence, load_testbed
-    from cwbp_planner.pipeline import pipeline_config
+    from cwbp_planner.build.jobs import override_config
+    from cwbp_planner.pipeline import PipelineConfig, pipeline_config
     from cwbp_planner.pipeline.baselines import build_guide
     from cwbp_planner.pipeline.plan import stage3_inputs, stage3_problem
     from cwbp_planner.stage3 import RobotContext
@@ -68,8 +53,11 @@ def polish_job(source: str, job_id: str, overrides: dict[str, str]) -> dict | No
     plan = next(p for p in iter_plans(source) if p.job_id == job_id)
     seq = load_sequence(plan.sequence)
     tb = load_testbed(seq.testbed)
-    cfg = pipeline_config("full", tb.name)
-    s3 = dataclasses.replace(cfg.stage3, **_typed(cfg.stage3, overrides))
+    # The overrides as build-dataset's --set applies them (JSON values, checked types).
+    sets = [f"stage3.{k}={v}" for k, v in overrides.items()]
+    full = pipeline_config("full", tb.name).to_dict()
+    cfg = PipelineConfig.from_dict(override_config(full, sets))
+    s3 = cfg.stage3
     base_xy = np.asarray(plan.initial_base_xy, float)
     guide = build_guide(tb, seq, base_xy, cfg)
     q0, phases, obstacles = stage3_inputs(tb, seq, base_xy)
@@ -119,7 +107,7 @@ def polish_job(source: str, job_id: str, overrides: dict[str, str]) -> dict | No
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("dataset", type=Path)
-    ap.add_argument("--set", action="append", default=[], help="Stage3Config NAME=VALUE")
+    ap.add_argument("--set", action="append", default=[], help="Stage3Config NAME=JSON")
     ap.add_argument("--jobs", default="", help="comma-separated job ids (default: all)")
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--out", type=Path, help="JSON lines, one per job (resumable)")

@@ -11,7 +11,6 @@ cores, as a two-worker build runs them).
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import time
 
@@ -20,8 +19,8 @@ from cwbp_planner.build.jobs import (
     DEFAULT_JOB_FN,
     describe_job_module,
     expand_jobs,
+    job_configs,
     load_callable,
-    override_config,
     registry_targets,
 )
 
@@ -50,18 +49,11 @@ def run(args: argparse.Namespace) -> None:
     if not targets:
         names = sorted(t.sequence for t in registry_targets())
         raise CwbpError(f"unknown sequence {args.sequence!r}; valid: {names}")
-    desc = describe_job_module(DEFAULT_JOB_FN)
-    configs = {
-        t.testbed: override_config(desc.config_for(t.testbed), args.set)
-        for t in targets
-        if t.testbed in desc.testbed_settings
-    }
-    config = override_config(desc.planner_config, args.set)
-    desc = dataclasses.replace(desc, planner_config=config)
+    default, configs = job_configs(describe_job_module(DEFAULT_JOB_FN), targets, args.set)
     specs = expand_jobs(
         targets,
         trials=args.trial + 1,
-        planner_config=desc.planner_config,
+        planner_config=default,
         sample_seed=args.sample_seed,
         testbed_configs=configs,
     )

@@ -157,7 +157,7 @@ def _build_dataset(a: argparse.Namespace) -> int:
     from cwbp_planner.build.jobs import (
         describe_job_module,
         expand_jobs,
-        override_config,
+        job_configs,
         resolve_targets,
     )
 
@@ -166,13 +166,9 @@ def _build_dataset(a: argparse.Namespace) -> int:
     targets = resolve_targets(a.testbeds, a.targets)
     desc = describe_job_module(a.job_fn)
     # A testbed's own settings first, then --set over every job's configuration.
-    configs = {
-        t.testbed: override_config(desc.config_for(t.testbed), a.set)
-        for t in targets
-        if t.testbed in desc.testbed_settings
-    }
+    default, configs = job_configs(desc, targets, a.set)
     if a.set:
-        desc = dataclasses.replace(desc, planner_config=override_config(desc.planner_config, a.set))
+        desc = dataclasses.replace(desc, planner_config=default)
     specs = expand_jobs(
         targets,
         trials=a.trials,

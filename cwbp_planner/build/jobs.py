@@ -158,6 +158,21 @@ def override_config(config: Mapping[str, Any], assignments: Sequence[str]) -> di
     return out
 
 
+def job_configs(
+    desc: PlannerDescription, targets: Iterable[Target], assignments: Sequence[str]
+) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
+    """The planner configurations ``build-dataset`` gives its jobs: ``desc``'s with
+    ``assignments`` (``--set``) over it, and per testbed of ``targets`` that has its own
+    settings, its configuration (`PlannerDescription.config_for`) with ``assignments``
+    over that. Returns ``(default, {testbed: config})``."""
+    own = {
+        t.testbed: override_config(desc.config_for(t.testbed), assignments)
+        for t in targets
+        if t.testbed in desc.testbed_settings
+    }
+    return override_config(desc.planner_config, assignments), own
+
+
 def apply_settings(
     config: Mapping[str, Any], settings: Mapping[str, Any], where: str = ""
 ) -> dict[str, Any]:
