@@ -200,10 +200,11 @@ def linearise(solver, xs, us) -> StructuredQP:
     return StructuredQP(solver.problem, [np.array(f) for f in solver.fs])
 
 
-def sqp(shooting, solver, xs, us, iterations: int, search: str) -> list[tuple]:
-    """The Python SQP loop with HPIPM steps; one row per iteration."""
+def sqp(shooting, solver, xs, us, iterations: int, search: str, hpipm: Hpipm | None = None):
+    """The Python SQP loop with HPIPM steps from ``(xs, us)``: the last iterate, one row per
+    iteration, and the HPIPM solver (its structure detected once, for the next call)."""
     state = shooting.runningModels[0].state
-    rows, hpipm, mu, filt = [], None, 10.0, []
+    rows, mu, filt = [], 10.0, []
     t_start = time.perf_counter()
     for it in range(iterations):
         qp = linearise(solver, xs, us)
@@ -237,7 +238,7 @@ def sqp(shooting, solver, xs, us, iterations: int, search: str) -> list[tuple]:
         cells = [f"{alpha:.4f}", qp_iters, f"{qp_time:.2f}", f"{c1:.4g}", f"{gaps1:.3g}"]
         cells += [f"{viol1:.3g}", f"{rows[-1][-1]:.0f}"]
         print(f"| {it} | " + " | ".join(map(str, cells)) + " |", flush=True)
-    return rows
+    return xs, us, rows, hpipm
 
 
 def main() -> None:
