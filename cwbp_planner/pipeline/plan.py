@@ -19,6 +19,7 @@ from cwbp_planner.pipeline.baselines import build_guide
 from cwbp_planner.pipeline.config import PipelineConfig, pipeline_config
 from cwbp_planner.stage3 import RobotContext, Stage3Config, Stage3Problem, solve_stage3
 from cwbp_planner.stage3.feasibility import FeasibilityReport
+from cwbp_planner.stage3.gap_closure import close_plan
 from cwbp_planner.stage3.polish import check_result, polish_plan, wants_polish
 from cwbp_planner.stage3.problem import EnvironmentObstacle, Stage3Phase
 from cwbp_planner.stage3.reference import schedule_reference
@@ -58,10 +59,11 @@ def plan(
     *,
     spec: JobSpec | None = None,
 ) -> PipelineResult:
-    """Plan ``sequence`` on ``testbed`` from ``initial_base_xy`` [m] (Stages 1-3 and the
-    polish) with ``config``: a configuration, or a Table I name (with the testbed's own
-    settings, `config.TESTBED_SETTINGS`). ``spec``: the job spec it runs for (default:
-    `job_spec` of the arguments), which gives the plan its id and provenance.
+    """Plan ``sequence`` on ``testbed`` from ``initial_base_xy`` [m] (Stages 1-3, the
+    polish and the gap closure) with ``config``: a configuration, or a Table I name
+    (with the testbed's own settings, `config.TESTBED_SETTINGS`). ``spec``: the job spec
+    it runs for (default: `job_spec` of the arguments), which gives the plan its id and
+    provenance.
 
     Never raises for an infeasible plan: the `Plan` carries the verdict and its reason."""
     tb = load_testbed(testbed) if isinstance(testbed, str) else testbed
@@ -90,7 +92,8 @@ def plan(
     report = check_result(ctx, problem, result, s3)
     if wants_polish(report, s3):
         result, report = polish_plan(ctx, problem, s3, result, report)
-    times["stage3"] = time.perf_counter() - t1  # the passes and the polish
+    result, report = close_plan(ctx, problem, s3, result, report)
+    times["stage3"] = time.perf_counter() - t1  # the passes, the polish, the gap closure
     for name, st in result.passes.items():
         iters[f"stage3_{name}"] = st.iterations
     return PipelineResult(

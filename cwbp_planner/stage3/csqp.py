@@ -337,7 +337,7 @@ def build_shooting_problem(
 def contact_forces(ctx, shooting, xs, us, frames) -> dict[str, np.ndarray]:
     """Per contact frame, the (N, 6) world-aligned wrenches [N, N m] of ``(xs, us)``
     under the running models of ``shooting``."""
-    return _forces(shooting.runningModels, xs, us, frames)
+    return model_forces(shooting.runningModels, xs, us, frames)
 
 
 def knot_forces(ctx, cfg, problem, ts, xs, us, frames) -> dict[str, np.ndarray]:
@@ -345,10 +345,12 @@ def knot_forces(ctx, cfg, problem, ts, xs, us, frames) -> dict[str, np.ndarray]:
     a time: a whole 376-knot problem holds 1.2 GB (3.3 MB a knot, 1.7 MB of it the
     knot's Pinocchio data), which then need not outlive pass 1."""
     models = (knot_model(ctx, cfg, problem, t) for t in ts[:-1])
-    return _forces(models, xs, us, frames)
+    return model_forces(models, xs, us, frames)
 
 
-def _forces(models, xs, us, frames) -> dict[str, np.ndarray]:
+def model_forces(models, xs, us, frames) -> dict[str, np.ndarray]:
+    """Per contact frame, the (N, 6) world-aligned wrenches [N, N m] of ``(xs, us)`` under
+    the action ``models`` (one per knot)."""
     out = {f: np.zeros((len(us), 6)) for f in frames}
     for k, m in enumerate(models):
         d = m.createData()

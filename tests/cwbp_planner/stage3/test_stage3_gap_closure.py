@@ -1,0 +1,158 @@
+"""Gap closure (`stage3.gap_closure`): Gauss-Newton steps on a plan's own linearisation
+close its dynamics gaps quadratically, as the independent check measures them, without
+pushing a torque past its limit; `close_plan` keeps the closed plan only when the check
+finds it closer to feasible."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from cwbp_planner.stage3 import Stage3Result
+from cwbp_planner.stage3 import gap_closure as gc
+from cwbp_planner.stage3.csqp import build_shooting_problem
+from cwbp_planner.stage3.feasibility import check_plan
+from cwbp_planner.stage3.polish import violation
+
+
+@pytest.fixture(scope="module")
+def reference(flat, ctx):
+    """The flat-ground problem and its IK reference states with quasi-static torques: a
+    "plan" whose gaps are large (defect 0.4; the rollout of those torques diverges)."""
+    problem = flat.problem(ctx, ik_collisions=False)
+    ts = problem.knot_times(flat.CFG.dt)
+    shooting = build_shooting_problem(ctx, flat.CFG, problem, ts)
+    xs = [np.asarray(problem.state_reference(t)) for t in ts]
+    xs[0] = np.asarray(problem.x0)
+    us = np.asarray(shooting.quasiStatic(xs[:-1]))
+    frames = sorted({c.frame for p in problem.phases for c in p.contacts})
+    result = Stage3Result(
+        t=ts,
+        xs=np.asarray(xs),
+        us=us,
+        forces={f: np.zeros((len(us), 6)) for f in frames},
+        phase_index=np.array([problem.phase_at(t) for t in ts]),
+    )
+    return problem, result
+
+
+@pytest.fixture(scope="module")
+def exact(ctx, flat, reference):
+    """A plan with exact dynamics: the reference, its gaps closed to round-off."""
+    problem, result = reference
+    return problem, gc.close_gaps(ctx, flat.CFG, problem, result, steps=6, floor=0.0)
+
+
+def perturbed(result: Stage3Result, scale: float = 1e-4, seed: int = 0) -> Stage3Result:
+    """``result`` with its torques moved by up to ``scale`` [N m] and its states kept:
+    gaps of order dt M⁻¹ scale at every knot."""
+    rng = np.random.default_rng(seed)
+    us = result.us + rng.uniform(-scale, scale, result.us.shape)
+    return dataclasses.replace(result, us=us)
+
+
+def defect(ctx, flat, problem, result: Stage3Result) -> float:
+    """The independent check's dynamics defect of ``result``."""
+    report = check_plan(
+        ctx,
+        problem,
+        result.t,
+        result.xs,
+        result.us,
+        gains=flat.CFG.contact_gains,
+        dt=flat.CFG.dt,
+    )
+    return report.dynamics_defect
+
+
+def test_large_gaps_close_too(flat, ctx, reference, exact) -> None:
+    problem, result = reference
+    assert defect(ctx, flat, problem, result) > 0.1
+    _, closed = exact
+    assert defect(ctx, flat, problem, closed) < 1e-11
+
+
+def test_gaps_close_quadratically_as_the_check_measures_them(flat, ctx, exact) -> None:
+    problem, result = exact
+    start = perturbed(result)
+    d0 = defect(ctx, flat, problem, start)
+    assert 1e-4 < d0 < 1e-1  # a near-miss, as the passes leave them
+    one = gc.close_gaps(ctx, flat.CFG, problem, start, steps=1)
+    d1 = defect(ctx, flat, problem, one)
+    two = gc.close_gaps(ctx, flat.CFG, problem, start, steps=2)
+    d2 = defect(ctx, flat, problem, two)
+    # Newton-like: each step takes the gap to (a constant times) its square.
+    assert d1 < 10.0 * d0**2 and d1 < 1e-2 * d0
+    assert d2 < max(10.0 * d1**2, 1e-10)
+    # The solver's gaps and the check's defect are the same quantity.
+    assert one.passes["gap_closure"].iterations == 1
+    assert one.passes["gap_closure"].gap_norm == pytest.approx(d1, rel=1e-3, abs=1e-11)
+    # The correction goes into the torques: states move far less than the torques do.
+    dq = np.abs(two.xs - start.xs).max()
+    du = np.abs(two.us - start.us).max()
+    print(f"defects {d0:.2e} {d1:.2e} {d2:.2e}; |dq| {dq:.2e}, |du| {du:.2e}")
+    assert dq < 0.1 * du and du < 2e-4
+
+
+def test_torques_at_their_limits_stay_within_them(flat, ctx, exact, monkeypatch) -> None:
+    problem, result = exact
+    # Limits where the plan's torques peak: each joint sits on its limit at one knot.
+    limit = np.abs(result.us).max(axis=0)
+    monkeypatch.setattr(type(ctx), "effort", property(lambda self: limit))
+    start = perturbed(result)
+    start = dataclasses.replace(start, us=np.clip(start.us, -limit, limit))
+    on_limit = np.isclose(np.abs(start.us), limit, rtol=0.0, atol=1e-12)
+    assert on_limit.sum() >= 10
+    d0 = defect(ctx, flat, problem, start)
+    closed = gc.close_gaps(ctx, flat.CFG, problem, start)
+    assert np.all(np.abs(closed.us) <= limit + 1e-12)
+    # The torques on their limits stay there (within 1e-6 N m: the correction goes
+    # elsewhere).
+    held = limit[np.nonzero(on_limit)[1]]
+    np.testing.assert_allclose(np.abs(closed.us[on_limit]), held, rtol=0.0, atol=1e-6)
+    assert defect(ctx, flat, problem, closed) < 1e-3 * d0
+
+
+def test_a_plan_without_gaps_is_left_as_it_is(flat, ctx, exact) -> None:
+    problem, result = exact
+    closed = gc.close_gaps(ctx, flat.CFG, problem, result)
+    assert closed.passes["gap_closure"].iterations == 0
+    np.testing.assert_array_equal(closed.xs, result.xs)
+    np.testing.assert_array_equal(closed.us, result.us)
+
+
+def test_close_plan_keeps_the_better_of_the_two(flat, ctx, exact, monkeypatch) -> None:
+    from cwbp_planner.stage3 import polish
+
+    problem, result = exact
+    start = perturbed(result)
+    report = check_plan(
+        ctx,
+        problem,
+        start.t,
+        start.xs,
+        start.us,
+        gains=flat.CFG.contact_gains,
+        dt=flat.CFG.dt,
+    )
+    assert not report.feasible
+
+    closed, closed_report = gc.close_plan(ctx, problem, flat.CFG, start, report)
+    assert violation(closed_report) < violation(report)
+    assert not closed.passes["gap_closure"].rejected
+    assert np.abs(closed.us - start.us).max() > 0.0
+
+    # A check that finds the closed plan worse: the plan is kept as it was.
+    worse = dataclasses.replace(report, dynamics_defect=10.0 * report.dynamics_defect)
+    monkeypatch.setattr(polish, "check_result", lambda *a, **k: worse)
+    kept, kept_report = gc.close_plan(ctx, problem, flat.CFG, start, report)
+    assert kept_report is report
+    np.testing.assert_array_equal(kept.us, start.us)
+    assert kept.passes["gap_closure"].rejected
+
+    # A feasible plan is not touched.
+    ok = dataclasses.replace(report, feasible=True, reason="")
+    same, same_report = gc.close_plan(ctx, problem, flat.CFG, start, ok)
+    assert same is start and same_report is ok
