@@ -59,7 +59,8 @@ def close_gaps(
 ) -> Stage3Result:
     """``result`` after up to ``steps`` gap-closing steps (fewer once its largest gap is
     below ``floor``), its contact forces recomputed; its passes gain a "gap_closure" entry
-    (steps taken, seconds, the largest gap left)."""
+    (steps taken, seconds, the largest gap left, ``converged`` when that is below
+    ``floor``)."""
     t0 = time.perf_counter()
     xs = [np.array(x) for x in result.xs]
     us = [np.array(u) for u in result.us]
@@ -68,11 +69,9 @@ def close_gaps(
     effort = np.asarray(ctx.effort)
     x0 = np.asarray(problem.x0, float)
     stats = PassStats()
-    largest = np.inf
     for _ in range(steps):
         fx, fu, gaps = _linearise(models, state, x0, xs, us)
-        largest = max(float(np.abs(f).max()) for f in gaps)
-        if largest < floor:
+        if max(float(np.abs(f).max()) for f in gaps) < floor:
             break
         dxs, dus = _min_norm_step(fx, fu, gaps, us, effort)
         xs = [np.asarray(state.integrate(x, d)) for x, d in zip(xs, dxs, strict=True)]
@@ -80,7 +79,7 @@ def close_gaps(
         stats.iterations += 1
     _, _, gaps = _linearise(models, state, x0, xs, us, derivatives=False)
     stats.gap_norm = max(float(np.abs(f).max()) for f in gaps)
-    stats.converged = stats.gap_norm < largest
+    stats.converged = stats.gap_norm < floor
     stats.solve_time = time.perf_counter() - t0
     frames = sorted(result.forces)
     return dataclasses.replace(
