@@ -2,7 +2,7 @@
 repository root).
 
     .venv/bin/python docs/benchmark/v10_build/refinish_v10.py OUT.h5 IN.h5 [IN.h5 ...] \
-        [--name cwbp-g1-v10]
+        [FAILURES.jsonl] [--name cwbp-g1-v10]
 
 `pipeline.plan` runs Stages 1-3 and the polish, then `gap_closure.close_plan` on a plan
 the independent check rejects. The v10 row was planned before the last step existed, at
@@ -83,7 +83,7 @@ def main() -> None:
     ap.add_argument("inputs", type=Path, nargs="+")
     ap.add_argument("--name", default=None, help="dataset id of the result")
     args = ap.parse_args()
-    meta = read_meta(args.inputs[0])
+    meta = read_meta(next(p for p in args.inputs if p.suffix != ".jsonl"))
     meta = dataclasses.replace(
         meta,
         name=args.name or meta.name,
@@ -92,6 +92,9 @@ def main() -> None:
     )
     seen, plans, failures = set(), [], []
     for src in args.inputs:
+        if src.suffix == ".jsonl":  # a build journal's failures (jobs without a plan)
+            failures += [json.loads(line) for line in src.read_text().splitlines() if line]
+            continue
         for p in iter_plans(src):
             if p.job_id not in seen:
                 seen.add(p.job_id)
