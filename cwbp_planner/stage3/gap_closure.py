@@ -29,6 +29,7 @@ import numpy as np
 from cwbp_planner.stage3.config import Stage3Config
 from cwbp_planner.stage3.csqp import PassStats, Stage3Result, model_forces
 from cwbp_planner.stage3.feasibility import FeasibilityReport
+from cwbp_planner.stage3.polish import check_result, violation
 from cwbp_planner.stage3.problem import RobotContext, Stage3Problem, knot_model
 
 #: Gauss-Newton steps: each squares the largest gap, so two bring the 1.6e-3 to 3.3e-2
@@ -102,8 +103,6 @@ def close_plan(
     the check finds closer to feasible (`polish.violation`); the "gap_closure" pass is
     marked ``rejected`` when the plan as it was is kept. A feasible plan is returned as
     it is."""
-    from cwbp_planner.stage3.polish import check_result, violation
-
     if report.feasible:
         return result, report
     closed = close_gaps(ctx, cfg, problem, result)

@@ -114,7 +114,7 @@ def main() -> None:
                 flush=True,
             )
             w.add(new)
-        for rec in {json.dumps(r, sort_keys=True) for r in failures}:
+        for rec in sorted({json.dumps(r, sort_keys=True) for r in failures}):
             w.add_failure(rec)
     print(f"{args.out}: {len(plans)} plans")
 

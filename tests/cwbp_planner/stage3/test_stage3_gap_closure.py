@@ -53,18 +53,17 @@ def perturbed(result: Stage3Result, scale: float = 1e-4, seed: int = 0) -> Stage
     return dataclasses.replace(result, us=us)
 
 
+def check(ctx, flat, problem, result: Stage3Result):
+    """The independent check of ``result``."""
+    cfg = flat.CFG
+    return check_plan(
+        ctx, problem, result.t, result.xs, result.us, gains=cfg.contact_gains, dt=cfg.dt
+    )
+
+
 def defect(ctx, flat, problem, result: Stage3Result) -> float:
     """The independent check's dynamics defect of ``result``."""
-    report = check_plan(
-        ctx,
-        problem,
-        result.t,
-        result.xs,
-        result.us,
-        gains=flat.CFG.contact_gains,
-        dt=flat.CFG.dt,
-    )
-    return report.dynamics_defect
+    return check(ctx, flat, problem, result).dynamics_defect
 
 
 def test_large_gaps_close_too(flat, ctx, reference, exact) -> None:
@@ -124,19 +123,9 @@ def test_a_plan_without_gaps_is_left_as_it_is(flat, ctx, exact) -> None:
 
 
 def test_close_plan_keeps_the_better_of_the_two(flat, ctx, exact, monkeypatch) -> None:
-    from cwbp_planner.stage3 import polish
-
     problem, result = exact
     start = perturbed(result)
-    report = check_plan(
-        ctx,
-        problem,
-        start.t,
-        start.xs,
-        start.us,
-        gains=flat.CFG.contact_gains,
-        dt=flat.CFG.dt,
-    )
+    report = check(ctx, flat, problem, start)
     assert not report.feasible
 
     closed, closed_report = gc.close_plan(ctx, problem, flat.CFG, start, report)
@@ -146,7 +135,7 @@ def test_close_plan_keeps_the_better_of_the_two(flat, ctx, exact, monkeypatch) -
 
     # A check that finds the closed plan worse: the plan is kept as it was.
     worse = dataclasses.replace(report, dynamics_defect=10.0 * report.dynamics_defect)
-    monkeypatch.setattr(polish, "check_result", lambda *a, **k: worse)
+    monkeypatch.setattr(gc, "check_result", lambda *a, **k: worse)
     kept, kept_report = gc.close_plan(ctx, problem, flat.CFG, start, report)
     assert kept_report is report
     np.testing.assert_array_equal(kept.us, start.us)
