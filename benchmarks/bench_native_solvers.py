@@ -32,20 +32,16 @@ def child(sequence: str, iterations: int, out: Path) -> None:
     from cwbp_planner.native import describe_solver_build
     from cwbp_planner.pipeline import pipeline_config
     from cwbp_planner.pipeline.baselines import build_guide
-    from cwbp_planner.pipeline.plan import stage3_inputs, stage3_problem
-    from cwbp_planner.stage3 import RobotContext
+    from cwbp_planner.pipeline.plan import stage3_setup
     from cwbp_planner.stage3.csqp import build_shooting_problem, make_solver
 
     seq = load_sequence(sequence)
     tb = load_testbed(seq.testbed)
     cfg = pipeline_config("full", testbed=tb.name)
     xy = np.asarray(tb.start.base_xy, float)
-    q0, phases, obstacles = stage3_inputs(tb, seq, xy)
-    ctx = RobotContext.build(obstacles, tb.joint_limits)
-    problem = stage3_problem(ctx, cfg.stage3, q0, phases, build_guide(tb, seq, xy, cfg), obstacles)
+    ctx, _, problem = stage3_setup(tb, seq, xy, cfg, build_guide(tb, seq, xy, cfg))
     ts = problem.knot_times(cfg.stage3.dt)
-    xs0 = [np.asarray(problem.state_reference(t)) for t in ts]
-    xs0[0] = np.asarray(problem.x0)
+    xs0 = problem.seed_states(ts)
     shooting = build_shooting_problem(ctx, cfg.stage3, problem, ts)
     solver = make_solver(shooting, cfg.stage3)
     t0 = time.perf_counter()

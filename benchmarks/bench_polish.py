@@ -43,10 +43,9 @@ def polish_job(source: str, job_id: str, overrides: dict[str, str]) -> dict | No
     from cwbp_gym.registry import load_sequence, load_testbed
     from cwbp_planner.build.jobs import override_config
     from cwbp_planner.pipeline import PipelineConfig, pipeline_config
+    from cwbp_planner.pipeline.assemble import stage3_result
     from cwbp_planner.pipeline.baselines import build_guide
-    from cwbp_planner.pipeline.plan import stage3_inputs, stage3_problem
-    from cwbp_planner.stage3 import RobotContext
-    from cwbp_planner.stage3.csqp import Stage3Result
+    from cwbp_planner.pipeline.plan import stage3_setup
     from cwbp_planner.stage3.polish import check_result, polish_plan, violation, wants_polish
 
     logging.basicConfig(level=logging.WARNING)
@@ -60,17 +59,8 @@ def polish_job(source: str, job_id: str, overrides: dict[str, str]) -> dict | No
     s3 = cfg.stage3
     base_xy = np.asarray(plan.initial_base_xy, float)
     guide = build_guide(tb, seq, base_xy, cfg)
-    q0, phases, obstacles = stage3_inputs(tb, seq, base_xy)
-    ctx = RobotContext.build(obstacles, tb.joint_limits)
-    problem = stage3_problem(ctx, s3, q0, phases, guide, obstacles)
-    stored = Stage3Result(
-        t=np.asarray(plan.t),
-        xs=np.c_[plan.q, plan.v],
-        us=np.asarray(plan.tau),
-        forces={k: np.asarray(v) for k, v in plan.contact_forces.items()},
-        phase_index=np.asarray(plan.phase_index),
-        passes={},
-    )
+    ctx, _, problem = stage3_setup(tb, seq, base_xy, cfg, guide)
+    stored = stage3_result(plan)
     before = check_result(ctx, problem, stored, s3)
     if before.feasible or not wants_polish(before, s3):
         return None

@@ -43,6 +43,19 @@ def provenance(spec: JobSpec) -> dict:
     }
 
 
+def stage3_result(plan: Plan) -> Stage3Result:
+    """A stored plan's states, torques, contact forces (as stored) and phases as a
+    Stage-3 result (no passes): the start of a polish or a gap closure of it."""
+    return Stage3Result(
+        t=np.asarray(plan.t),
+        xs=np.c_[plan.q, plan.v],
+        us=np.asarray(plan.tau),
+        forces={k: np.asarray(v) for k, v in plan.contact_forces.items()},
+        phase_index=np.asarray(plan.phase_index),
+        passes={},
+    )
+
+
 def assemble_plan(
     spec: JobSpec,
     guide: KinematicGuide,

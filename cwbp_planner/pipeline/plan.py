@@ -111,6 +111,17 @@ def stage3_inputs(
     return q0, stage3_phases(tb, seq, shift), environment_obstacles(tb)
 
 
+def stage3_setup(
+    tb: Testbed, seq: Sequence, base_xy, cfg: PipelineConfig, guide: KinematicGuide
+) -> tuple[RobotContext, tuple[Stage3Phase, ...], Stage3Problem]:
+    """The robot context (the testbed's obstacles and joint limits), the contact phases and
+    the Stage-3 problem of planning ``seq`` on ``tb`` from ``base_xy`` [m] with ``guide``,
+    as `plan` builds them."""
+    q0, phases, obstacles = stage3_inputs(tb, seq, base_xy)
+    ctx = RobotContext.build(obstacles, tb.joint_limits)
+    return ctx, phases, stage3_problem(ctx, cfg.stage3, q0, phases, guide, obstacles)
+
+
 def stage3_problem(ctx, s3: Stage3Config, q0, phases, guide, obstacles) -> Stage3Problem:
     """The Stage-3 problem: the IK reference (shaped by ``s3``) and the guides."""
     reference, _, _ = schedule_reference(

@@ -82,6 +82,13 @@ class Stage3Problem:
         n = max(1, round(self.duration / dt))
         return np.arange(n + 1) * dt
 
+    def seed_states(self, ts: np.ndarray) -> list[np.ndarray]:
+        """The IK reference states (nq + nv,) at knot times ``ts`` [s], the first the
+        problem's start ``x0``: the states every pass starts from."""
+        xs = [np.asarray(self.state_reference(t), dtype=float) for t in ts]
+        xs[0] = np.asarray(self.x0, dtype=float)
+        return xs
+
     def phase_at(self, t: float) -> int:
         """Index of the phase active at time ``t`` [s] (the last one at the end)."""
         return phase_index(self.phases, t)

@@ -44,8 +44,7 @@ def solve_stage3(
     solving pass 1 again; ``only_pass1``: pass 1's plan, without the collision pass."""
     ctx = ctx or RobotContext.build(problem.obstacles)
     ts = problem.knot_times(cfg.dt)
-    xs0 = [np.asarray(problem.state_reference(t), dtype=float) for t in ts]
-    xs0[0] = np.asarray(problem.x0, dtype=float)
+    xs0 = problem.seed_states(ts)
     shooting = build_shooting_problem(ctx, cfg, problem, ts)
     if cfg.seed == "balanced":
         us0, _ = balanced_controls(

@@ -30,10 +30,9 @@ from cwbp_gym.dataset import DatasetWriter, iter_plans, read_failures, read_meta
 from cwbp_gym.registry import load_sequence, load_testbed
 from cwbp_planner.build.jobs import JobSpec
 from cwbp_planner.pipeline import PipelineConfig
-from cwbp_planner.pipeline.assemble import assemble_plan
+from cwbp_planner.pipeline.assemble import assemble_plan, stage3_result
 from cwbp_planner.pipeline.baselines import build_guide
-from cwbp_planner.pipeline.plan import stage3_inputs, stage3_problem
-from cwbp_planner.stage3 import RobotContext, Stage3Result
+from cwbp_planner.pipeline.plan import stage3_setup
 from cwbp_planner.stage3.gap_closure import close_plan
 from cwbp_planner.stage3.polish import check_result
 
@@ -50,17 +49,9 @@ def refinish(plan):
         seq = seq.with_knee_style(spec.knee_style)
     xy = np.asarray(spec.initial_base_xy, float)
     guide = build_guide(tb, seq, xy, cfg)
-    q0, phases, obstacles = stage3_inputs(tb, seq, xy)
-    ctx = RobotContext.build(obstacles, tb.joint_limits)
+    ctx, phases, problem = stage3_setup(tb, seq, xy, cfg, guide)
     s3 = cfg.stage3
-    problem = stage3_problem(ctx, s3, q0, phases, guide, obstacles)
-    stored = Stage3Result(
-        t=np.asarray(plan.t),
-        xs=np.c_[plan.q, plan.v],
-        us=np.asarray(plan.tau),
-        forces={k: np.zeros((len(plan.tau), 6)) for k in plan.contact_forces},
-        phase_index=np.asarray(plan.phase_index),
-    )
+    stored = stage3_result(plan)
     report = check_result(ctx, problem, stored, s3)
     if report.feasible or report.reason != plan.feasibility.reason:
         raise SystemExit(f"{plan.job_id}: the stored verdict does not recompute: {report.reason}")
