@@ -27,6 +27,7 @@ from cwbp_planner.stage3.csqp import (
     solution,
 )
 from cwbp_planner.stage3.feasibility import check_plan
+from cwbp_planner.stage3.gap_closure import GapClosure
 from cwbp_planner.stage3.problem import RobotContext, Stage3Problem, exempt_pairs, release_dt
 from cwbp_planner.stage3.rollout import closed_loop_rollout
 from cwbp_planner.stage3.tolerances import DEFECT_TOL, PENETRATION_TOL
@@ -101,11 +102,14 @@ def pairs_near(ctx, cfg, problem, ts, xs, active) -> tuple[list[list[int]], Dist
 def feasible_test(ctx: RobotContext, cfg: Stage3Config, problem, ts) -> StopTest | None:
     """The independent feasibility check as a CSQP stop test (None when
     ``feasibility_check_every`` is 0): it returns the solver's iterate when the check
-    accepts it, else its closed-loop rollout (`rollout`, no gaps) when ``rollout_gap``
-    allows one and the check accepts that, else None."""
+    accepts it, else the iterate's gap closure (`gap_closure`, no gaps, joints inside
+    their limits) when ``closure_gap`` allows one and the check accepts that, else its
+    closed-loop rollout (`rollout`, no gaps) when ``rollout_gap`` allows one and the check
+    accepts that, else None."""
     if cfg.feasibility_check_every <= 0:
         return None
     gate = cfg.feasibility_gap_gate * DEFECT_TOL
+    closure: list[GapClosure] = []  # built at its first use: ~0.2 s of knot models
 
     def accepted(xs, us) -> bool:
         return check_plan(
@@ -114,11 +118,18 @@ def feasible_test(ctx: RobotContext, cfg: Stage3Config, problem, ts) -> StopTest
 
     def feasible(solver):
         # The check recomputes the solver's own gaps: skip it while they are far above
-        # the accepted defect (it costs ~1 s on a 15 s plan), and past ``rollout_gap`` a
-        # rollout is too far from the iterate to keep its constraints.
+        # the accepted defect (it costs ~1 s on a 15 s plan); the closure and the rollout
+        # start only within their own gaps, past which they move the plan too far.
         gap = max(float(np.abs(f).max()) for f in solver.fs)
-        if gap <= (DEFECT_TOL if cfg.rollout_gap > 0 else gate) and accepted(solver.xs, solver.us):
+        alone = cfg.rollout_gap <= 0 and cfg.closure_gap <= 0
+        if gap <= (gate if alone else DEFECT_TOL) and accepted(solver.xs, solver.us):
             return StopPlan(*solution(solver))
+        if gap <= cfg.closure_gap:
+            if not closure:
+                closure.append(GapClosure(ctx, cfg, problem, ts))
+            xs, us, _ = closure[0](solver.xs, solver.us)
+            if accepted(xs, us):
+                return StopPlan(list(xs), list(us), closed=True)
         if gap <= cfg.rollout_gap:
             shooting = solver.problem
             try:

@@ -277,6 +277,15 @@ class Stage3Config:
     #: as they are. 0 = never roll out (the iterate is checked within
     #: ``feasibility_gap_gate``).
     rollout_gap: float = 5e-2
+    #: The stop test first closes the iterate's gaps (`gap_closure`: two Gauss-Newton
+    #: steps, joints pulled inside their limits) once CSQP's largest gap is below this
+    #: (the same ‖·‖∞ measure) and checks the closed plan; 0 = never. On hole_step_over
+    #: from (0.0452, -0.0324) of the cwbp-g1-v10 row, pass-2 iterates with gaps 0.15-0.46
+    #: closed to 1e-9 (states moved by at most 0.14), and one with gaps 0.15 passed the
+    #: check at 205 s where the plan as shipped took 636 s of Stage 3 (its polish 240
+    #: iterations); a closure and its check cost 1.0-2.3 s here, against ~5 s for the
+    #: 5 CSQP iterations between tests.
+    closure_gap: float = 0.5
     #: Wall-clock cap [s] of one CSQP solve call (a pass, or one pass-2 round): a safety
     #: net for runaway passes (a pass 2 of hole_step_on took 10 min with the merit line
     #: search); normal passes take 20-130 s here. It makes a capped plan depend on the

@@ -36,6 +36,7 @@ class PassStats:
     collision_constraints: int = 0
     stopped_feasible: bool = False  # ended by the independent feasibility check
     rolled_out: bool = False  # its plan is the closed-loop rollout of an iterate (no gaps)
+    closed: bool = False  # its plan is the gap closure of an iterate (`gap_closure`)
     diverged: bool = False  # ended when its cost ran away (``diverge_ratio``)
     idle_calls: int = 0  # chunked solve calls that accepted no step
     idle_time: float = 0.0  # [s] spent in them
@@ -74,12 +75,13 @@ def make_solver(problem: crocoddyl.ShootingProblem, cfg: Stage3Config) -> mim_so
 
 
 class StopPlan(NamedTuple):
-    """The feasible plan a stop test found: the solver's iterate, or (``rollout``) its
-    closed-loop rollout."""
+    """The feasible plan a stop test found: the solver's iterate, its gap closure
+    (``closed``) or its closed-loop rollout (``rollout``)."""
 
     xs: list[np.ndarray]
     us: list[np.ndarray]
     rollout: bool = False
+    closed: bool = False
 
 
 #: A stop test on the solver's current iterate: a `StopPlan` ends the run; None goes on.
@@ -209,7 +211,7 @@ def run_csqp(
     if callback is not None and plan is None and callback.done % callback.every:
         plan = stop(solver)  # the last iterate, unless the callback has just tested it
     if plan is not None:
-        stats.stopped_feasible, stats.rolled_out = True, plan.rollout
+        stats.stopped_feasible, stats.rolled_out, stats.closed = True, plan.rollout, plan.closed
     stats.diverged = bool(divergence and divergence.diverged)
     stats.converged = converged
     stats.solve_time = time.perf_counter() - t0

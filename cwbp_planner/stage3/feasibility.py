@@ -24,6 +24,7 @@ report:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
@@ -46,6 +47,11 @@ from cwbp_planner.stage3.tolerances import (
     SLIP_TOL,
 )
 
+if TYPE_CHECKING:
+    from cwbp_planner.stage3.config import Stage3Config
+    from cwbp_planner.stage3.csqp import Stage3Result
+
+
 __all__ = [
     "CONE_TOL",
     "CONTACT_TOL",
@@ -55,7 +61,9 @@ __all__ = [
     "PENETRATION_TOL",
     "SLIP_TOL",
     "check_plan",
+    "check_result",
     "criteria",
+    "violation",
 ]
 
 
@@ -290,3 +298,20 @@ def criteria(report: FeasibilityReport) -> list[tuple[float, float, str]]:
             f" > {HAND_DEPTH_TOL * 100:g} cm",
         ),
     ]
+
+
+def check_result(
+    ctx: RobotContext, problem: Stage3Problem, result: Stage3Result, cfg: Stage3Config
+) -> FeasibilityReport:
+    """The independent feasibility check of a Stage-3 result."""
+    return check_plan(
+        ctx, problem, result.t, result.xs, result.us, gains=cfg.contact_gains, dt=cfg.dt
+    )
+
+
+def violation(report: FeasibilityReport) -> float:
+    """How far a plan is from feasible: its worst violation over its tolerance (0 when
+    feasible, above 1 otherwise)."""
+    if report.feasible:
+        return 0.0
+    return max(1.0 + 1e-9, *(value / tol for value, tol, _ in criteria(report)))

@@ -13,7 +13,15 @@ the gaps left are second order in the step, so each step squares them (1.8e-3 �
 1e-13 on obstructed_left_step from (−0.0210, +0.0355) of the v10 row). Torques are cheap
 to change and states dear (``TORQUE_WEIGHT``), so the correction goes into the torques
 and leaves the kinematics (contacts, clearances) where the passes put them; a torque at
-its limit is held there (``LIMIT_WEIGHT``, then clipped to the limit).
+its limit is held there (``LIMIT_WEIGHT``, then clipped to the limit). A joint position or
+velocity within ``STATE_LIMIT_MARGIN`` of its limit, or past it, is pulled to that margin
+inside (``STATE_LIMIT_WEIGHT`` on the state cost, a target ``δx_i = limit ∓ margin − x_i``):
+the passes leave joints 1e-3 to 4e-3 rad past a limit where CSQP's QP stopped short of its
+bound, and the check allows 1e-3. Likewise a contact-cone row (unilateral, Coulomb
+friction, a foot's centre of pressure, as the check measures them) of a knot's contact
+force within ``CONE_MARGIN`` of its bound, or past it, is pulled to that margin inside
+through the force's linearisation in (δx, δu) (``CONE_WEIGHT``): iterates the check
+rejects by 0.5-3 N on one cone and nothing else are common.
 
 The costs, the collision constraints and every other criterion are the passes'; the
 independent check decides whether the closed plan is kept (`close_plan`).
@@ -26,15 +34,16 @@ import time
 
 import numpy as np
 
+from cwbp_gym.robot import g1
 from cwbp_planner.stage3.config import Stage3Config
 from cwbp_planner.stage3.csqp import PassStats, Stage3Result, model_forces
-from cwbp_planner.stage3.feasibility import FeasibilityReport
-from cwbp_planner.stage3.polish import check_result, violation
-from cwbp_planner.stage3.problem import RobotContext, Stage3Problem, knot_model
+from cwbp_planner.stage3.feasibility import FeasibilityReport, check_result, violation
+from cwbp_planner.stage3.problem import FOOT_HALF_SIZE, RobotContext, Stage3Problem, knot_model
 
 #: Gauss-Newton steps: each squares the largest gap, so two bring the 1.6e-3 to 3.3e-2
 #: defects of five `cwbp-g1-v10` near-misses to 3e-11 to 4e-13 (1e-5 to 2e-7 after one).
 STEPS = 2
+_FEET = frozenset(g1.FOOT_FRAMES)
 #: [rad, m, rad/s, m/s] largest gap below which no further step is taken.
 GAP_FLOOR = 1e-9
 #: Weight on a torque change [per (N m)²] against 1 on each state coordinate (rad, m,
@@ -48,6 +57,20 @@ TORQUE_WEIGHT = 1e-3
 #: past (the check allows 1e-3).
 LIMIT_WEIGHT = 1e4
 LIMIT_BAND = 1e-4
+#: [rad, rad/s] how far inside its limit a joint position or velocity near or past it is
+#: pulled: a tenth of the check's ``LIMIT_TOL``, so the second-order change of the last
+#: step leaves it inside.
+STATE_LIMIT_MARGIN = 1e-4
+#: Weight on such a coordinate's distance from its target [per rad², per (rad/s)²],
+#: against 1 on the others: the target holds to ~1e-4 of the step.
+STATE_LIMIT_WEIGHT = 1e4
+#: [N, N m] how far inside its bound a cone row near or past it is pulled: a fifth of the
+#: check's ``CONE_TOL``, so that the linearisation error of the last step (the cones are
+#: nonlinear in the force, the force in the state) leaves it inside.
+CONE_MARGIN = 0.1
+#: Weight on such a row's distance from its target [per N², per (N m)²]: 1 N costs 1e2,
+#: what a state change of 10 (rad, m) would, so the target holds.
+CONE_WEIGHT = 1e2
 
 
 def close_gaps(
@@ -58,38 +81,152 @@ def close_gaps(
     steps: int = STEPS,
     floor: float = GAP_FLOOR,
 ) -> Stage3Result:
-    """``result`` after up to ``steps`` gap-closing steps (fewer once its largest gap is
-    below ``floor``), its contact forces recomputed; its passes gain a "gap_closure" entry
-    (steps taken, seconds, the largest gap left, ``converged`` when that is below
-    ``floor``)."""
-    t0 = time.perf_counter()
-    xs = [np.array(x) for x in result.xs]
-    us = [np.array(u) for u in result.us]
-    models = [knot_model(ctx, cfg, problem, t) for t in result.t[:-1]]
-    state = ctx.state
-    effort = np.asarray(ctx.effort)
-    x0 = np.asarray(problem.x0, float)
-    stats = PassStats()
-    for _ in range(steps):
-        fx, fu, gaps = _linearise(models, state, x0, xs, us)
-        if max(float(np.abs(f).max()) for f in gaps) < floor:
-            break
-        dxs, dus = _min_norm_step(fx, fu, gaps, us, effort)
-        xs = [np.asarray(state.integrate(x, d)) for x, d in zip(xs, dxs, strict=True)]
-        us = [np.clip(u + d, -effort, effort) for u, d in zip(us, dus, strict=True)]
-        stats.iterations += 1
-    _, _, gaps = _linearise(models, state, x0, xs, us, derivatives=False)
-    stats.gap_norm = max(float(np.abs(f).max()) for f in gaps)
-    stats.converged = stats.gap_norm < floor
-    stats.solve_time = time.perf_counter() - t0
-    frames = sorted(result.forces)
+    """``result`` after up to ``steps`` gap-closing steps (`GapClosure`), its contact
+    forces recomputed; its passes gain a "gap_closure" entry (steps taken, seconds, the
+    largest gap left, ``converged`` when that is below ``floor``)."""
+    closure = GapClosure(ctx, cfg, problem, result.t)
+    xs, us, stats = closure(result.xs, result.us, steps, floor)
     return dataclasses.replace(
         result,
-        xs=np.asarray(xs),
-        us=np.asarray(us),
-        forces=model_forces(models, xs, us, frames),
+        xs=xs,
+        us=us,
+        forces=model_forces(closure.models, xs, us, sorted(result.forces)),
         passes={**result.passes, "gap_closure": stats},
     )
+
+
+class GapClosure:
+    """The gap closure of a knot grid ``ts`` (N + 1,) [s] of ``problem``: its knot models
+    (the passes' dynamics, built once) and the limits it holds."""
+
+    def __init__(self, ctx: RobotContext, cfg: Stage3Config, problem: Stage3Problem, ts):
+        self.models = [knot_model(ctx, cfg, problem, t) for t in np.asarray(ts)[:-1]]
+        self.contacts = [
+            {c.frame: c for c in problem.phases[problem.phase_at(t)].contacts}
+            for t in np.asarray(ts)[:-1]
+        ]
+        self.state = ctx.state
+        self.effort = np.asarray(ctx.effort)
+        self.x0 = np.asarray(problem.x0, float)
+        m = ctx.model
+        nq, nv = m.nq, m.nv
+        # State coordinates x[i] with limits, and their tangent rows: joints, then joint
+        # velocities (both additive, so x and δx move together).
+        self.x_rows = np.r_[7:nq, nq + 6 : nq + nv]
+        self.dx_rows = np.r_[6:nv, nv + 6 : 2 * nv]
+        self.lower = np.r_[m.lowerPositionLimit[7:], -m.velocityLimit[6:]]
+        self.upper = np.r_[m.upperPositionLimit[7:], m.velocityLimit[6:]]
+
+    def __call__(
+        self, xs, us, steps: int = STEPS, floor: float = GAP_FLOOR
+    ) -> tuple[np.ndarray, np.ndarray, PassStats]:
+        """``(xs (N + 1, nx), us (N, nu))`` after up to ``steps`` steps (fewer once the
+        largest gap is below ``floor`` with every joint within its limits), and the
+        stats."""
+        t0 = time.perf_counter()
+        xs = [np.array(x) for x in xs]
+        us = [np.array(u) for u in us]
+        stats = PassStats()
+        for _ in range(steps):
+            fx, fu, gaps, datas = _linearise(self.models, self.state, self.x0, xs, us)
+            costs = self._limit_costs(xs)
+            worst = self._cone_costs(datas, costs)
+            if max(float(np.abs(f).max()) for f in gaps) < floor and self._within(xs, worst):
+                break
+            dxs, dus = _min_norm_step(fx, fu, gaps, us, self.effort, costs)
+            xs = [np.asarray(self.state.integrate(x, d)) for x, d in zip(xs, dxs, strict=True)]
+            us = [np.clip(u + d, -self.effort, self.effort) for u, d in zip(us, dus, strict=True)]
+            stats.iterations += 1
+        _, _, gaps, _ = _linearise(self.models, self.state, self.x0, xs, us, derivatives=False)
+        stats.gap_norm = max(float(np.abs(f).max()) for f in gaps)
+        stats.converged = stats.gap_norm < floor
+        stats.solve_time = time.perf_counter() - t0
+        return np.asarray(xs), np.asarray(us), stats
+
+    def _within(self, xs, cone: float) -> bool:
+        """Whether every joint position and velocity of ``xs`` is within its limits and
+        the worst cone row (``cone`` [N, N m]) within its bound."""
+        v = np.asarray(xs)[:, self.x_rows]
+        return bool(np.all((v >= self.lower) & (v <= self.upper))) and cone <= 0.0
+
+    def _limit_costs(self, xs) -> dict[int, _StageCost]:
+        """Per knot that has any: the state cost that pulls each coordinate within
+        ``STATE_LIMIT_MARGIN`` of its limit (or past it) to that margin inside."""
+        costs = {}
+        lo, hi = self.lower + STATE_LIMIT_MARGIN, self.upper - STATE_LIMIT_MARGIN
+        for k, x in enumerate(xs):
+            v = x[self.x_rows]
+            near = (v < lo) | (v > hi)
+            if k == 0 or not near.any():  # x_0 is the problem's: not the step's to move
+                continue
+            rows = self.dx_rows[near]
+            target = np.where(v[near] < lo[near], lo[near], hi[near]) - v[near]
+            cost = costs.setdefault(k, _StageCost(self.state.ndx, self.effort.size))
+            w = STATE_LIMIT_WEIGHT - 1.0  # on top of the unit weight every row has
+            cost.l_xx[rows, rows] += w
+            cost.l_x[rows] -= w * target
+        return costs
+
+    def _cone_costs(self, datas, costs: dict[int, _StageCost]) -> float:
+        """Add to ``costs`` (per knot k < N) the penalties that pull each cone row of the
+        knot's contact forces within ``CONE_MARGIN`` of its bound (or past it) to that
+        margin inside; returns the worst row's value [N, N m] (> 0: violated)."""
+        worst = -np.inf
+        for k, d in enumerate(datas):
+            for name, cd in d.differential.multibody.contacts.contacts.todict().items():
+                c = self.contacts[k][name]
+                rows = cone_rows(cd.f.vector, np.asarray(c.rotation), c.mu, c.frame in _FEET)
+                for grad, value in rows:
+                    worst = max(worst, value)
+                    if value < -CONE_MARGIN:
+                        continue
+                    nc = cd.df_dx.shape[0]
+                    a_x, a_u = grad[:nc] @ cd.df_dx, grad[:nc] @ cd.df_du
+                    cost = costs.setdefault(k, _StageCost(self.state.ndx, self.effort.size))
+                    cost.add_row(a_x, a_u, value + CONE_MARGIN, CONE_WEIGHT)
+        return float(worst)
+
+
+class _StageCost:
+    """A knot's quadratic cost on (δx, δu) beyond ½‖δx‖² + ½ δuᵀ R δu:
+    ½ δxᵀ l_xx δx + δuᵀ l_ux δx + ½ δuᵀ l_uu δu + l_xᵀ δx + l_uᵀ δu, with l_xx holding the
+    unit state weight too."""
+
+    def __init__(self, ndx: int, nu: int):
+        self.l_xx, self.l_x = np.eye(ndx), np.zeros(ndx)
+        self.l_uu, self.l_ux, self.l_u = np.zeros((nu, nu)), np.zeros((nu, ndx)), np.zeros(nu)
+
+    def add_row(self, a_x: np.ndarray, a_u: np.ndarray, c: float, w: float) -> None:
+        """Add ½ w (a_x δx + a_u δu + c)²."""
+        self.l_xx += w * np.outer(a_x, a_x)
+        self.l_uu += w * np.outer(a_u, a_u)
+        self.l_ux += w * np.outer(a_u, a_x)
+        self.l_x += w * c * a_x
+        self.l_u += w * c * a_u
+
+
+def cone_rows(wrench: np.ndarray, rotation: np.ndarray, mu: float, foot: bool):
+    """The check's cone rows of a world-aligned ``wrench`` (6,) on a surface of
+    ``rotation`` (its normal the third column) and friction ``mu``: a list of (gradient
+    (6,), value) with value > 0 outside the cone [N, N m] — unilateral ``−f_n``, Coulomb
+    ``‖f_t‖ − μ f_n`` and, for a foot, the centre of pressure ``|τ_x| − h_y f_n``,
+    ``|τ_y| − h_x f_n`` (`feasibility.cone_violation` is their maximum)."""
+    r = rotation
+    f = r.T @ wrench[:3]
+    ft, fn = float(np.hypot(f[0], f[1])), float(f[2])
+    tangent = np.array([f[0] / ft, f[1] / ft, 0.0]) if ft > 1e-12 else np.zeros(3)
+    rows = [
+        (np.r_[r @ np.array([0.0, 0.0, -1.0]), np.zeros(3)], -fn),
+        (np.r_[r @ (tangent - np.array([0.0, 0.0, mu])), np.zeros(3)], ft - mu * fn),
+    ]
+    if foot:
+        tau = r.T @ wrench[3:]
+        hx, hy = FOOT_HALF_SIZE
+        for axis, half in ((0, hy), (1, hx)):
+            e = np.zeros(3)
+            e[axis] = np.sign(tau[axis])
+            rows.append((np.r_[r @ np.array([0.0, 0.0, -half]), r @ e], abs(tau[axis]) - half * fn))
+    return rows
 
 
 def close_plan(
@@ -114,9 +251,10 @@ def close_plan(
 
 
 def _linearise(models, state, x0, xs, us, *, derivatives: bool = True):
-    """Per knot: the dynamics Jacobians F_x (ndx, ndx), F_u (ndx, nu) and the gaps; the
-    first gap is ``x̂_0 ⊖ x_0`` (the plan's start against the problem's)."""
-    fx, fu = [], []
+    """Per knot: the dynamics Jacobians F_x (ndx, ndx), F_u (ndx, nu), the gaps (the
+    first is ``x̂_0 ⊖ x_0``, the plan's start against the problem's) and the models'
+    data (its contact forces and, with ``derivatives``, their derivatives)."""
+    fx, fu, datas = [], [], []
     gaps = [np.asarray(state.diff(xs[0], x0))]
     for k, m in enumerate(models):
         d = m.createData()
@@ -126,28 +264,35 @@ def _linearise(models, state, x0, xs, us, *, derivatives: bool = True):
             fx.append(np.array(d.Fx))
             fu.append(np.array(d.Fu))
         gaps.append(np.asarray(state.diff(xs[k + 1], d.xnext)))
-    return fx, fu, gaps
+        datas.append(d)
+    return fx, fu, gaps, datas
 
 
-def _min_norm_step(fx, fu, gaps, us, effort):
-    """The LQR step of the module docstring: (δx_0..δx_N, δu_0..δu_{N-1})."""
+def _min_norm_step(fx, fu, gaps, us, effort, costs=None):
+    """The LQR step of the module docstring: (δx_0..δx_N, δu_0..δu_{N-1}). ``costs``: per
+    knot k that has one, its `_StageCost` in place of ½ ‖δx‖²."""
+    costs = costs or {}
     n = len(fx)
     ndx = gaps[0].size
-    v_xx, v_x = np.eye(ndx), np.zeros(ndx)
+    plain = _StageCost(ndx, len(effort))
+    last = costs.get(n, plain)
+    v_xx, v_x = last.l_xx, last.l_x
     gains = [None] * n
     for k in reversed(range(n)):
         a, b, f = fx[k], fu[k], gaps[k + 1]
+        c = costs.get(k, plain)
         r = np.where(np.abs(us[k]) >= effort - LIMIT_BAND, LIMIT_WEIGHT, TORQUE_WEIGHT)
         vb, vf = v_xx @ b, v_xx @ f + v_x
-        q_uu = np.diag(r) + b.T @ vb
-        q_ux = vb.T @ a
+        q_uu = np.diag(r) + c.l_uu + b.T @ vb
+        q_ux = c.l_ux + vb.T @ a
+        q_u = c.l_u + b.T @ vf
         chol = np.linalg.cholesky(q_uu)
         big_k = -_cho_solve(chol, q_ux)
-        small_k = -_cho_solve(chol, b.T @ vf)
+        small_k = -_cho_solve(chol, q_u)
         gains[k] = (big_k, small_k)
-        v_xx = np.eye(ndx) + a.T @ v_xx @ a + q_ux.T @ big_k
+        v_xx = c.l_xx + a.T @ v_xx @ a + q_ux.T @ big_k
         v_xx = 0.5 * (v_xx + v_xx.T)
-        v_x = a.T @ vf + q_ux.T @ small_k
+        v_x = c.l_x + a.T @ vf + q_ux.T @ small_k
     dx = gaps[0]
     dxs, dus = [dx], []
     for k in range(n):

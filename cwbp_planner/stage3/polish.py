@@ -29,26 +29,9 @@ from cwbp_planner.stage3.csqp import (
     pass2_config,
     run_csqp,
 )
-from cwbp_planner.stage3.feasibility import FeasibilityReport, check_plan, criteria
+from cwbp_planner.stage3.feasibility import FeasibilityReport, check_result, violation
 from cwbp_planner.stage3.problem import RobotContext, Stage3Problem
 from cwbp_planner.stage3.tolerances import PENETRATION_TOL
-
-
-def check_result(
-    ctx: RobotContext, problem: Stage3Problem, result: Stage3Result, cfg: Stage3Config
-) -> FeasibilityReport:
-    """The independent feasibility check of a Stage-3 result."""
-    return check_plan(
-        ctx, problem, result.t, result.xs, result.us, gains=cfg.contact_gains, dt=cfg.dt
-    )
-
-
-def violation(report: FeasibilityReport) -> float:
-    """How far a plan is from feasible: its worst violation over its tolerance (0 when
-    feasible, above 1 otherwise)."""
-    if report.feasible:
-        return 0.0
-    return max(1.0 + 1e-9, *(value / tol for value, tol, _ in criteria(report)))
 
 
 def wants_polish(report: FeasibilityReport, cfg: Stage3Config) -> bool:

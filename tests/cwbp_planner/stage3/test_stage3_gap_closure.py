@@ -15,6 +15,7 @@ from cwbp_planner.stage3 import gap_closure as gc
 from cwbp_planner.stage3.csqp import build_shooting_problem
 from cwbp_planner.stage3.feasibility import check_plan
 from cwbp_planner.stage3.polish import violation
+from cwbp_planner.stage3.tolerances import CONE_TOL
 
 
 @pytest.fixture(scope="module")
@@ -112,6 +113,73 @@ def test_torques_at_their_limits_stay_within_them(flat, ctx, exact, monkeypatch)
     held = limit[np.nonzero(on_limit)[1]]
     np.testing.assert_allclose(np.abs(closed.us[on_limit]), held, rtol=0.0, atol=1e-6)
     assert defect(ctx, flat, problem, closed) < 1e-3 * d0
+
+
+def test_joints_past_their_limits_are_pulled_inside(flat, ctx, exact) -> None:
+    """A joint the plan takes 2e-3 rad past its (lowered) upper limit ends within it and
+    the gaps closed."""
+    problem, result = exact
+    model = ctx.model
+    qj = result.xs[:, 7 : model.nq]
+    # The joint that moves most over the plan, its peak away from the fixed first knot.
+    j = int(np.argmax(qj.max(axis=0) - qj.min(axis=0)))
+    limit = qj[:, j].max() - 2e-3
+    assert qj[0, j] < limit - 1e-3
+    upper = model.upperPositionLimit.copy()
+    try:
+        lowered = upper.copy()
+        lowered[7 + j] = limit
+        model.upperPositionLimit = lowered
+        before = check(ctx, flat, problem, result)
+        assert before.joint_position_violation == pytest.approx(2e-3, rel=1e-6)
+        closed = gc.close_gaps(ctx, flat.CFG, problem, result)
+        after = check(ctx, flat, problem, closed)
+    finally:
+        model.upperPositionLimit = upper
+    assert after.joint_position_violation == 0.0
+    assert after.dynamics_defect < 1e-6  # the limit's pull is a step of its own
+    assert closed.xs[1:, 7 + j].max() <= limit - 0.5 * gc.STATE_LIMIT_MARGIN
+    # The feet hold the ground, so the legs move together; nothing moves by more than
+    # about the excursion it corrects.
+    moved = np.abs(closed.xs[:, 7 : model.nq] - qj)
+    print(f"joint {j}: moved {moved[:, j].max():.2e} rad, all joints {moved.max():.2e}")
+    assert moved.max() < 3e-3
+
+
+def with_friction(problem, scale: float):
+    """``problem`` with every contact's friction coefficient times ``scale``."""
+    phases = tuple(
+        dataclasses.replace(
+            p, contacts=tuple(dataclasses.replace(c, mu=c.mu * scale) for c in p.contacts)
+        )
+        for p in problem.phases
+    )
+    return dataclasses.replace(problem, phases=phases)
+
+
+def test_forces_outside_their_cones_are_pulled_inside(flat, ctx, exact) -> None:
+    """With friction lowered until the plan's forces leave their Coulomb cones by 1-3 N
+    (the check's tolerance is 0.5 N), the closure brings every cone row within the
+    tolerance and keeps the gaps closed and the torques within their limits."""
+    problem, result = exact
+    lo, hi = 0.0, 1.0  # bisect the friction scale for a 1-3 N violation
+    for _ in range(30):
+        scale = 0.5 * (lo + hi)
+        low = with_friction(problem, scale)
+        before = check(ctx, flat, low, result)
+        if 1.0 <= before.cone_violation <= 3.0:
+            break
+        lo, hi = (lo, scale) if before.cone_violation < 1.0 else (scale, hi)
+    assert 1.0 <= before.cone_violation <= 3.0, before.cone_violation
+    closed = gc.close_gaps(ctx, flat.CFG, low, result)
+    after = check(ctx, flat, low, closed)
+    print(f"friction x{scale}: cone {before.cone_violation:.2f} -> {after.cone_violation:.3f} N")
+    assert after.cone_violation <= CONE_TOL
+    assert after.dynamics_defect < 1e-5
+    assert np.all(np.abs(closed.us) <= np.asarray(ctx.effort) + 1e-12)
+    rows = gc.cone_rows(np.r_[3.0, 4.0, 10.0, 0.0, 0.0, 0.0], np.eye(3), 0.25, foot=False)
+    assert [v for _, v in rows] == pytest.approx([-10.0, 2.5])  # −f_n, ‖f_t‖ − μ f_n
+    np.testing.assert_allclose(rows[1][0][:3], [0.6, 0.8, -0.25])
 
 
 def test_a_plan_without_gaps_is_left_as_it_is(flat, ctx, exact) -> None:

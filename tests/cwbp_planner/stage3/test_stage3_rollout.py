@@ -1,5 +1,5 @@
 """`rollout`: the closed-loop rollout of a CSQP iterate that still has dynamics gaps, and
-the feasibility stop test that accepts it."""
+the feasibility stop test that accepts it or, first, the iterate's gap closure."""
 
 from __future__ import annotations
 
@@ -92,9 +92,9 @@ def test_open_loop_rollout_diverges_where_the_closed_loop_does_not(ctx, gappy):
 
 def test_stop_test_returns_the_rollout_the_check_accepts_and_none_without_rollouts(ctx, gappy):
     problem, cfg, ts, _, solver = gappy
-    cfg = dataclasses.replace(cfg, feasibility_check_every=5)
+    cfg = dataclasses.replace(cfg, feasibility_check_every=5, closure_gap=0.0)
     plan = feasible_test(ctx, cfg, problem, ts)(solver)
-    assert plan is not None and plan.rollout
+    assert plan is not None and plan.rollout and not plan.closed
     assert check_plan(
         ctx,
         problem,
@@ -106,3 +106,34 @@ def test_stop_test_returns_the_rollout_the_check_accepts_and_none_without_rollou
     ).feasible
     never = dataclasses.replace(cfg, rollout_gap=0.0)
     assert feasible_test(ctx, never, problem, ts)(solver) is None
+
+
+def test_stop_test_tries_the_gap_closure_first(ctx, gappy):
+    """Within ``closure_gap`` the stop test returns the iterate's gap closure: no gaps
+    (round-off under the independent check), accepted, close to the iterate."""
+    problem, cfg, ts, _, solver = gappy
+    cfg = dataclasses.replace(cfg, feasibility_check_every=5)
+    assert cfg.closure_gap > cfg.rollout_gap
+    plan = feasible_test(ctx, cfg, problem, ts)(solver)
+    assert plan is not None and plan.closed and not plan.rollout
+    report = check_plan(
+        ctx,
+        problem,
+        ts,
+        np.asarray(plan.xs),
+        np.asarray(plan.us),
+        gains=cfg.contact_gains,
+        dt=cfg.dt,
+    )
+    assert report.feasible, report.reason
+    assert report.dynamics_defect < 1e-5  # the limit and cone pulls are steps of their own
+    iterate = check_plan(
+        ctx,
+        problem,
+        ts,
+        np.asarray(solver.xs),
+        np.asarray(solver.us),
+        gains=cfg.contact_gains,
+        dt=cfg.dt,
+    )
+    assert deviation(ctx, plan.xs, solver.xs) <= 2.0 * iterate.dynamics_defect
