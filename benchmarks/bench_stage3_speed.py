@@ -2,7 +2,8 @@
 process, one plan at a time: "before" (CSQP pass 1, no early stop, no feasibility stop:
 the settings of the first Table I run), "stops" (the same with the early stop and the
 feasibility stop), "fddp" (FDDP pass 1 with limit barriers, and the stops), "no-rollout"
-(the defaults without the closed-loop rollout in the feasibility stop) and "shipped" (what
+(the defaults without the closed-loop rollout in the feasibility stop), "no-closure" (the
+defaults without the gap closure in the feasibility stop) and "shipped" (what
 ships for the sequence's testbed, `pipeline_config("full", testbed)`). Prints one markdown
 table: the verdict, wall time [s] per stage, each run's time as a ratio of the first
 setting's run of the same plan, the iterations per pass, and the process's peak resident
@@ -10,7 +11,7 @@ memory so far [GB].
 
     .venv/bin/python benchmarks/bench_stage3_speed.py [--sequences hole_step_over ...]
         [--spawns 0,0 0.02,-0.03] [--configs before,feasible-stop,joint-rows,fddp,stops,
-        no-rollout,shipped]
+        no-rollout,no-closure,shipped]
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ CONFIGS = {
     "fddp": Stage3Config(pass1_solver="fddp", early_stop_every=10, feasibility_check_every=5),
     "joint-rows": Stage3Config(feasibility_check_every=5, limit_rows="joints"),
     "no-rollout": Stage3Config(rollout_gap=0.0),
+    "no-closure": Stage3Config(closure_gap=0.0),
 }
 #: The shipped configuration of the sequence's testbed (its own settings included).
 SHIPPED = "shipped"

@@ -182,6 +182,59 @@ def test_forces_outside_their_cones_are_pulled_inside(flat, ctx, exact) -> None:
     np.testing.assert_allclose(rows[1][0][:3], [0.6, 0.8, -0.25])
 
 
+def test_riccati_step_solves_the_equality_constrained_qp() -> None:
+    """The LQR step with extra stage costs (a limit target, a cone row's cross terms)
+    equals the dense KKT solution of the same QP on a small random problem."""
+    rng = np.random.default_rng(3)
+    n, ndx, nu = 4, 3, 2
+    fx = [np.eye(ndx) + 0.1 * rng.standard_normal((ndx, ndx)) for _ in range(n)]
+    fu = [rng.standard_normal((ndx, nu)) for _ in range(n)]
+    gaps = [rng.standard_normal(ndx) for _ in range(n + 1)]
+    effort = np.full(nu, 10.0)
+    us = [np.zeros(nu) for _ in range(n)]
+    us[1][0] = effort[0]  # on its limit: weighted LIMIT_WEIGHT
+    costs = {k: gc._StageCost(ndx, nu) for k in (1, 2, n)}
+    costs[2].add_row(rng.standard_normal(ndx), rng.standard_normal(nu), 0.7, 5.0)
+    costs[1].l_xx[0, 0] += 50.0
+    costs[1].l_x[0] -= 50.0 * 0.2
+    costs[n].l_x += rng.standard_normal(ndx)
+    dxs, dus = gc._min_norm_step(fx, fu, gaps, us, effort, costs)
+
+    # Dense: z = (δx_0..δx_n, δu_0..δu_{n-1}), min ½ zᵀ H z + hᵀ z s.t. C z = c.
+    nx = (n + 1) * ndx
+    nz = nx + n * nu
+    h_mat, h_vec = np.zeros((nz, nz)), np.zeros(nz)
+    for k in range(n + 1):
+        c = costs.get(k, gc._StageCost(ndx, nu))
+        xs_ = slice(k * ndx, (k + 1) * ndx)
+        h_mat[xs_, xs_] += c.l_xx
+        h_vec[xs_] += c.l_x
+        if k < n:
+            u_ = slice(nx + k * nu, nx + (k + 1) * nu)
+            r = np.where(np.abs(us[k]) >= effort - gc.LIMIT_BAND, gc.LIMIT_WEIGHT, gc.TORQUE_WEIGHT)
+            h_mat[u_, u_] += np.diag(r) + c.l_uu
+            h_mat[u_, xs_] += c.l_ux
+            h_mat[xs_, u_] += c.l_ux.T
+            h_vec[u_] += c.l_u
+    rows, rhs = [], []
+    first = np.zeros((ndx, nz))
+    first[:, :ndx] = np.eye(ndx)
+    rows.append(first)
+    rhs.append(gaps[0])
+    for k in range(n):
+        row = np.zeros((ndx, nz))
+        row[:, (k + 1) * ndx : (k + 2) * ndx] = np.eye(ndx)
+        row[:, k * ndx : (k + 1) * ndx] = -fx[k]
+        row[:, nx + k * nu : nx + (k + 1) * nu] = -fu[k]
+        rows.append(row)
+        rhs.append(gaps[k + 1])
+    c_mat, c_vec = np.vstack(rows), np.concatenate(rhs)
+    kkt = np.block([[h_mat, c_mat.T], [c_mat, np.zeros((len(c_vec), len(c_vec)))]])
+    z = np.linalg.solve(kkt, np.concatenate([-h_vec, c_vec]))[:nz]
+    np.testing.assert_allclose(np.concatenate(dxs), z[:nx], rtol=1e-8, atol=1e-9)
+    np.testing.assert_allclose(np.concatenate(dus), z[nx:], rtol=1e-8, atol=1e-9)
+
+
 def test_a_plan_without_gaps_is_left_as_it_is(flat, ctx, exact) -> None:
     problem, result = exact
     closed = gc.close_gaps(ctx, flat.CFG, problem, result)
