@@ -128,9 +128,9 @@ class GapClosure:
         us = [np.array(u) for u in us]
         stats = PassStats()
         for _ in range(steps):
-            fx, fu, gaps, datas = _linearise(self.models, self.state, self.x0, xs, us)
+            fx, fu, gaps, forces = _linearise(self.models, self.state, self.x0, xs, us)
             costs = self._limit_costs(xs)
-            worst = self._cone_costs(datas, costs)
+            worst = self._cone_costs(forces, costs)
             if max(float(np.abs(f).max()) for f in gaps) < floor and self._within(xs, worst):
                 break
             dxs, dus = _min_norm_step(fx, fu, gaps, us, self.effort, costs)
@@ -167,21 +167,22 @@ class GapClosure:
             cost.l_x[rows] -= w * target
         return costs
 
-    def _cone_costs(self, datas, costs: dict[int, _StageCost]) -> float:
+    def _cone_costs(self, forces, costs: dict[int, _StageCost]) -> float:
         """Add to ``costs`` (per knot k < N) the penalties that pull each cone row of the
-        knot's contact forces within ``CONE_MARGIN`` of its bound (or past it) to that
-        margin inside; returns the worst row's value [N, N m] (> 0: violated)."""
+        knot's contact forces (``forces``: per knot, {frame: (wrench (6,), df_dx, df_du)})
+        within ``CONE_MARGIN`` of its bound (or past it) to that margin inside; returns the
+        worst row's value [N, N m] (> 0: violated)."""
         worst = -np.inf
-        for k, d in enumerate(datas):
-            for name, cd in d.differential.multibody.contacts.contacts.todict().items():
+        for k, knot in enumerate(forces):
+            for name, (wrench, df_dx, df_du) in knot.items():
                 c = self.contacts[k][name]
-                rows = cone_rows(cd.f.vector, np.asarray(c.rotation), c.mu, c.frame in _FEET)
+                rows = cone_rows(wrench, np.asarray(c.rotation), c.mu, c.frame in _FEET)
                 for grad, value in rows:
                     worst = max(worst, value)
                     if value < -CONE_MARGIN:
                         continue
-                    nc = cd.df_dx.shape[0]
-                    a_x, a_u = grad[:nc] @ cd.df_dx, grad[:nc] @ cd.df_du
+                    nc = df_dx.shape[0]
+                    a_x, a_u = grad[:nc] @ df_dx, grad[:nc] @ df_du
                     cost = costs.setdefault(k, _StageCost(self.state.ndx, self.effort.size))
                     cost.add_row(a_x, a_u, value + CONE_MARGIN, CONE_WEIGHT)
         return float(worst)
@@ -252,20 +253,27 @@ def close_plan(
 
 def _linearise(models, state, x0, xs, us, *, derivatives: bool = True):
     """Per knot: the dynamics Jacobians F_x (ndx, ndx), F_u (ndx, nu), the gaps (the
-    first is ``x̂_0 ⊖ x_0``, the plan's start against the problem's) and the models'
-    data (its contact forces and, with ``derivatives``, their derivatives)."""
-    fx, fu, datas = [], [], []
+    first is ``x̂_0 ⊖ x_0``, the plan's start against the problem's) and, with
+    ``derivatives``, the contact forces {frame: (world-aligned wrench (6,), df/dx
+    (nc, ndx), df/du (nc, nu))}."""
+    fx, fu, forces = [], [], []
     gaps = [np.asarray(state.diff(xs[0], x0))]
     for k, m in enumerate(models):
+        # One knot's data at a time: each holds ~6.5 MB (2 GB for 300 knots).
         d = m.createData()
         m.calc(d, xs[k], us[k])
         if derivatives:
             m.calcDiff(d, xs[k], us[k])
             fx.append(np.array(d.Fx))
             fu.append(np.array(d.Fu))
+            forces.append(
+                {
+                    name: (np.array(cd.f.vector), np.array(cd.df_dx), np.array(cd.df_du))
+                    for name, cd in d.differential.multibody.contacts.contacts.todict().items()
+                }
+            )
         gaps.append(np.asarray(state.diff(xs[k + 1], d.xnext)))
-        datas.append(d)
-    return fx, fu, gaps, datas
+    return fx, fu, gaps, forces
 
 
 def _min_norm_step(fx, fu, gaps, us, effort, costs=None):
