@@ -46,6 +46,13 @@ def gappy(ctx, flat):
     pytest.fail(f"no iterate failed on its defect alone in {MAX_ITERATIONS} iterations")
 
 
+def checked(ctx, problem, ts, cfg, xs, us):
+    """The independent check of ``(xs, us)``."""
+    return check_plan(
+        ctx, problem, ts, np.asarray(xs), np.asarray(us), gains=cfg.contact_gains, dt=cfg.dt
+    )
+
+
 def deviation(ctx, xs, ys) -> float:
     """Largest |x ⊖ y| over knots and tangent coordinates."""
     return max(float(np.abs(ctx.state.diff(x, y)).max()) for x, y in zip(xs, ys, strict=True))
@@ -95,15 +102,7 @@ def test_stop_test_returns_the_rollout_the_check_accepts_and_none_without_rollou
     cfg = dataclasses.replace(cfg, feasibility_check_every=5, closure_gap=0.0)
     plan = feasible_test(ctx, cfg, problem, ts)(solver)
     assert plan is not None and plan.rollout and not plan.closed
-    assert check_plan(
-        ctx,
-        problem,
-        ts,
-        np.asarray(plan.xs),
-        np.asarray(plan.us),
-        gains=cfg.contact_gains,
-        dt=cfg.dt,
-    ).feasible
+    assert checked(ctx, problem, ts, cfg, plan.xs, plan.us).feasible
     never = dataclasses.replace(cfg, rollout_gap=0.0)
     assert feasible_test(ctx, never, problem, ts)(solver) is None
 
@@ -116,24 +115,8 @@ def test_stop_test_tries_the_gap_closure_first(ctx, gappy):
     assert cfg.closure_gap > cfg.rollout_gap
     plan = feasible_test(ctx, cfg, problem, ts)(solver)
     assert plan is not None and plan.closed and not plan.rollout
-    report = check_plan(
-        ctx,
-        problem,
-        ts,
-        np.asarray(plan.xs),
-        np.asarray(plan.us),
-        gains=cfg.contact_gains,
-        dt=cfg.dt,
-    )
+    report = checked(ctx, problem, ts, cfg, plan.xs, plan.us)
     assert report.feasible, report.reason
     assert report.dynamics_defect < 1e-5  # the limit and cone pulls are steps of their own
-    iterate = check_plan(
-        ctx,
-        problem,
-        ts,
-        np.asarray(solver.xs),
-        np.asarray(solver.us),
-        gains=cfg.contact_gains,
-        dt=cfg.dt,
-    )
+    iterate = checked(ctx, problem, ts, cfg, solver.xs, solver.us)
     assert deviation(ctx, plan.xs, solver.xs) <= 2.0 * iterate.dynamics_defect
