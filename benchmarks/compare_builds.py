@@ -1,8 +1,11 @@
 """Two builds of the same jobs, paired by job id: verdict and time of each job in both,
-then per sequence the feasible counts and the median time ratio. A build's plans are read
-from its dataset file or, while it runs, from its journal folder (``OUT.parts``).
+then per sequence the feasible counts, the median and p90 times and the median time
+ratio; with ``--iterations``, B's Stage-3 iterations per pass beside each job. A build's
+plans are read from its dataset file or, while it runs, from its journal folder
+(``OUT.parts``).
 
     .venv/bin/python benchmarks/compare_builds.py datasets/cwbp-g1-v8.h5 out/v9n/cwbp-g1-v9.h5.parts
+        [--pair spawn] [--iterations]
 
 Job ids hash the job spec (testbed, sequence, spawn, planner configuration), so two builds
 of one planner configuration pair up whatever solver library or machine made them: the
@@ -16,6 +19,8 @@ from __future__ import annotations
 import argparse
 import statistics
 from pathlib import Path
+
+import numpy as np
 
 from cwbp_gym.dataset import Plan, iter_plans
 
@@ -46,23 +51,30 @@ def main() -> None:
         "--pair", choices=("job", "spawn"), default="job",
         help="pair plans by job id, or by sequence, knee style and spawn [m]",
     )  # fmt: skip
+    ap.add_argument("--iterations", action="store_true", help="B's Stage-3 iterations per pass")
     args = ap.parse_args()
     a, b = plans_of(args.a, args.pair), plans_of(args.b, args.pair)
     both = sorted(set(a) & set(b), key=lambda j: (a[j].sequence, tuple(a[j].initial_base_xy)))
     print(f"{len(both)} jobs in both ({len(a)} in {args.a}, {len(b)} in {args.b})\n")
-    print("| sequence | spawn [m] | job (B) | A | A [s] | B | B [s] | B / A |")
-    print("|---|---|---|---|---|---|---|---|")
+    extra = " B Stage-3 iterations |" if args.iterations else ""
+    print(f"| sequence | spawn [m] | job (B) | A | A [s] | B | B [s] | B / A |{extra}")
+    print("|---|---|---|---|---|---|---|---|" + ("---|" if extra else ""))
     for j in both:
         pa, pb = a[j], b[j]
         x, y = pa.initial_base_xy
         ta, tb = pa.total_solve_time, pb.total_solve_time
-        print(
+        row = (
             f"| {pa.sequence} | ({x:+.4f}, {y:+.4f}) | {pb.job_id} | {_verdict(pa)} | {ta:.0f} | "
             f"{_verdict(pb)} | {tb:.0f} | {tb / ta:.2f} |"
         )
+        if args.iterations:
+            its = (f"{k.removeprefix('stage3_')} {v}" for k, v in pb.solver_iterations.items()
+                   if k.startswith("stage3"))  # fmt: skip
+            row += f" {', '.join(its)} |"
+        print(row)
     print("\n| sequence | jobs | feasible A | feasible B | median A [s] | median B [s] "
-          "| median B / A |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|")
+          "| p90 A [s] | p90 B [s] | median B / A |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|")
     groups: dict[str, list[str]] = {}
     for j in both:
         groups.setdefault(a[j].sequence, []).append(j)
@@ -75,7 +87,8 @@ def main() -> None:
         ratio = statistics.median(y / x for x, y in zip(ta, tb, strict=True))
         print(
             f"| {seq} | {len(jobs)} | {fa} | {fb} | {statistics.median(ta):.0f} | "
-            f"{statistics.median(tb):.0f} | {ratio:.2f} |"
+            f"{statistics.median(tb):.0f} | {np.percentile(ta, 90):.0f} | "
+            f"{np.percentile(tb, 90):.0f} | {ratio:.2f} |"
         )
 
 

@@ -278,8 +278,9 @@ class Stage3Config:
     #: ``feasibility_gap_gate``).
     rollout_gap: float = 5e-2
     #: The stop test first closes the iterate's gaps (`gap_closure`: two Gauss-Newton
-    #: steps, joints pulled inside their limits) once CSQP's largest gap is below this
-    #: (the same ‖·‖∞ measure) and checks the closed plan; 0 = never. On hole_step_over
+    #: steps, joints and contact forces pulled inside their limits and cones) once CSQP's
+    #: largest gap is below this (the same ‖·‖∞ measure) and checks the closed plan;
+    #: 0 = never. On hole_step_over
     #: from (0.0452, -0.0324) of the cwbp-g1-v10 row, pass-2 iterates with gaps 0.15-0.46
     #: closed to 1e-9 (states moved by at most 0.14), and one with gaps 0.15 passed the
     #: check at 205 s where the plan as shipped took 636 s of Stage 3 (its polish 240

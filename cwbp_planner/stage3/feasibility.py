@@ -141,15 +141,33 @@ def contact_dynamics(model, data, q, v, tau, contacts, gains: tuple[float, float
 
 
 def cone_violation(wrench: np.ndarray, rotation: np.ndarray, mu: float, foot: bool) -> float:
-    """Largest violation [N or N m] of the contact cone of ``wrench`` (world-aligned)."""
-    f = rotation.T @ wrench[:3]
-    ft, fn = np.hypot(f[0], f[1]), f[2]
-    worst = max(0.0, -fn, ft - mu * fn)
+    """Largest violation [N or N m] of the contact cone of ``wrench`` (world-aligned):
+    the largest of its `cone_rows`, 0 inside."""
+    return float(max(0.0, *(value for _, value in cone_rows(wrench, rotation, mu, foot))))
+
+
+def cone_rows(wrench: np.ndarray, rotation: np.ndarray, mu: float, foot: bool):
+    """The check's cone rows of a world-aligned ``wrench`` (6,) on a surface of
+    ``rotation`` (its normal the third column) and friction ``mu``: a list of (gradient
+    (6,), value) with value > 0 outside the cone [N, N m] — unilateral ``−f_n``, Coulomb
+    ``‖f_t‖ − μ f_n`` and, for a foot, the centre of pressure ``|τ_x| − h_y f_n``,
+    ``|τ_y| − h_x f_n`` (`cone_violation` is their maximum)."""
+    r = rotation
+    f = r.T @ wrench[:3]
+    ft, fn = float(np.hypot(f[0], f[1])), float(f[2])
+    tangent = np.array([f[0] / ft, f[1] / ft, 0.0]) if ft > 1e-12 else np.zeros(3)
+    rows = [
+        (np.r_[r @ np.array([0.0, 0.0, -1.0]), np.zeros(3)], -fn),
+        (np.r_[r @ (tangent - np.array([0.0, 0.0, mu])), np.zeros(3)], ft - mu * fn),
+    ]
     if foot:
-        tau = rotation.T @ wrench[3:]
+        tau = r.T @ wrench[3:]
         hx, hy = FOOT_HALF_SIZE
-        worst = max(worst, abs(tau[0]) - hy * fn, abs(tau[1]) - hx * fn)
-    return float(worst)
+        for axis, half in ((0, hy), (1, hx)):
+            e = np.zeros(3)
+            e[axis] = np.sign(tau[axis])
+            rows.append((np.r_[r @ np.array([0.0, 0.0, -half]), r @ e], abs(tau[axis]) - half * fn))
+    return rows
 
 
 def checked_pairs(ctx: RobotContext) -> list[int]:

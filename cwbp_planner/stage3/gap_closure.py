@@ -37,13 +37,12 @@ import numpy as np
 from cwbp_gym.robot import g1
 from cwbp_planner.stage3.config import Stage3Config
 from cwbp_planner.stage3.csqp import PassStats, Stage3Result, model_forces
-from cwbp_planner.stage3.feasibility import FeasibilityReport, check_result, violation
-from cwbp_planner.stage3.problem import FOOT_HALF_SIZE, RobotContext, Stage3Problem, knot_model
+from cwbp_planner.stage3.feasibility import FeasibilityReport, check_result, cone_rows, violation
+from cwbp_planner.stage3.problem import RobotContext, Stage3Problem, knot_model
 
 #: Gauss-Newton steps: each squares the largest gap, so two bring the 1.6e-3 to 3.3e-2
 #: defects of five `cwbp-g1-v10` near-misses to 3e-11 to 4e-13 (1e-5 to 2e-7 after one).
 STEPS = 2
-_FEET = frozenset(g1.FOOT_FRAMES)
 #: [rad, m, rad/s, m/s] largest gap below which no further step is taken.
 GAP_FLOOR = 1e-9
 #: Weight on a torque change [per (N m)²] against 1 on each state coordinate (rad, m,
@@ -176,7 +175,7 @@ class GapClosure:
         for k, knot in enumerate(forces):
             for name, (wrench, df_dx, df_du) in knot.items():
                 c = self.contacts[k][name]
-                rows = cone_rows(wrench, np.asarray(c.rotation), c.mu, c.frame in _FEET)
+                rows = cone_rows(wrench, np.asarray(c.rotation), c.mu, c.frame in g1.FOOT_FRAMES)
                 for grad, value in rows:
                     worst = max(worst, value)
                     if value < -CONE_MARGIN:
@@ -206,30 +205,6 @@ class _StageCost:
         self.l_u += w * c * a_u
 
 
-def cone_rows(wrench: np.ndarray, rotation: np.ndarray, mu: float, foot: bool):
-    """The check's cone rows of a world-aligned ``wrench`` (6,) on a surface of
-    ``rotation`` (its normal the third column) and friction ``mu``: a list of (gradient
-    (6,), value) with value > 0 outside the cone [N, N m] — unilateral ``−f_n``, Coulomb
-    ``‖f_t‖ − μ f_n`` and, for a foot, the centre of pressure ``|τ_x| − h_y f_n``,
-    ``|τ_y| − h_x f_n`` (`feasibility.cone_violation` is their maximum)."""
-    r = rotation
-    f = r.T @ wrench[:3]
-    ft, fn = float(np.hypot(f[0], f[1])), float(f[2])
-    tangent = np.array([f[0] / ft, f[1] / ft, 0.0]) if ft > 1e-12 else np.zeros(3)
-    rows = [
-        (np.r_[r @ np.array([0.0, 0.0, -1.0]), np.zeros(3)], -fn),
-        (np.r_[r @ (tangent - np.array([0.0, 0.0, mu])), np.zeros(3)], ft - mu * fn),
-    ]
-    if foot:
-        tau = r.T @ wrench[3:]
-        hx, hy = FOOT_HALF_SIZE
-        for axis, half in ((0, hy), (1, hx)):
-            e = np.zeros(3)
-            e[axis] = np.sign(tau[axis])
-            rows.append((np.r_[r @ np.array([0.0, 0.0, -half]), r @ e], abs(tau[axis]) - half * fn))
-    return rows
-
-
 def close_plan(
     ctx: RobotContext,
     problem: Stage3Problem,
@@ -238,7 +213,7 @@ def close_plan(
     report: FeasibilityReport,
 ) -> tuple[Stage3Result, FeasibilityReport]:
     """`close_gaps` a plan the independent check rejects, and keep whichever of the two
-    the check finds closer to feasible (`polish.violation`); the "gap_closure" pass is
+    the check finds closer to feasible (`feasibility.violation`); the "gap_closure" pass is
     marked ``rejected`` when the plan as it was is kept. A feasible plan is returned as
     it is."""
     if report.feasible:

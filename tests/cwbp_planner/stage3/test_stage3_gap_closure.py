@@ -13,7 +13,7 @@ import pytest
 from cwbp_planner.stage3 import Stage3Result
 from cwbp_planner.stage3 import gap_closure as gc
 from cwbp_planner.stage3.csqp import build_shooting_problem
-from cwbp_planner.stage3.feasibility import check_plan
+from cwbp_planner.stage3.feasibility import check_plan, cone_rows, cone_violation
 from cwbp_planner.stage3.polish import violation
 from cwbp_planner.stage3.tolerances import CONE_TOL
 
@@ -177,9 +177,10 @@ def test_forces_outside_their_cones_are_pulled_inside(flat, ctx, exact) -> None:
     assert after.cone_violation <= CONE_TOL
     assert after.dynamics_defect < 1e-5
     assert np.all(np.abs(closed.us) <= np.asarray(ctx.effort) + 1e-12)
-    rows = gc.cone_rows(np.r_[3.0, 4.0, 10.0, 0.0, 0.0, 0.0], np.eye(3), 0.25, foot=False)
+    rows = cone_rows(np.r_[3.0, 4.0, 10.0, 0.0, 0.0, 0.0], np.eye(3), 0.25, foot=False)
     assert [v for _, v in rows] == pytest.approx([-10.0, 2.5])  # −f_n, ‖f_t‖ − μ f_n
     np.testing.assert_allclose(rows[1][0][:3], [0.6, 0.8, -0.25])
+    assert cone_violation(np.r_[3.0, 4.0, 10.0, 0.0, 0.0, 0.0], np.eye(3), 0.25, foot=False) == 2.5
 
 
 def test_riccati_step_solves_the_equality_constrained_qp() -> None:
