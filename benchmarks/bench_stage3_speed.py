@@ -1,16 +1,17 @@
 """Stage-3 speed: one full plan per (sequence, spawn) and Stage-3 setting, in one
-process, one plan at a time: "before" (CSQP pass 1, no early stop, no feasibility stop:
-the settings of the first Table I run), "stops" (the same with the early stop and the
-feasibility stop), "fddp" (FDDP pass 1 with limit barriers, and the stops), "no-rollout"
-(the defaults without the closed-loop rollout in the feasibility stop), "no-closure" (the
-defaults without the gap closure in the feasibility stop) and "shipped" (what
-ships for the sequence's testbed, `pipeline_config("full", testbed)`). Prints one markdown
-table: the verdict, wall time [s] per stage, each run's time as a ratio of the first
-setting's run of the same plan, the iterations per pass, and the process's peak resident
-memory so far [GB].
+process, one plan at a time. Each setting is the sequence's shipped configuration
+(`pipeline_config("full", testbed)`, the testbed's own settings included) with a few
+Stage-3 fields changed: "shipped" (none), "before" (no feasibility stop: the settings of
+the first Table I run), "stops" (the early stop every 10 iterations too), "fddp" (FDDP
+pass 1 with limit barriers, and the early stop), "fddp-csqp" (``fddp_iters`` FDDP
+iterations, then CSQP pass 1), "joint-rows" (joint-position limit rows only),
+"no-rollout" (no closed-loop rollout in the feasibility stop) and "no-closure" (no gap
+closure in it). Prints one markdown table: the verdict, wall time [s] per stage, each
+run's time as a ratio of the first setting's run of the same plan, the iterations per
+pass, and the process's peak resident memory so far [GB].
 
     .venv/bin/python benchmarks/bench_stage3_speed.py [--sequences hole_step_over ...]
-        [--spawns 0,0 0.02,-0.03] [--configs before,feasible-stop,joint-rows,fddp,stops,
+        [--spawns 0,0 0.02,-0.03] [--configs before,stops,fddp,fddp-csqp,joint-rows,
         no-rollout,no-closure,shipped]
 """
 
@@ -25,23 +26,18 @@ import resource
 import time
 
 from cwbp_planner.pipeline import pipeline_config, plan
-from cwbp_planner.stage3 import Stage3Config
 
-#: The Stage-3 settings before the speed work (the plans of the first Table I run).
-BEFORE = Stage3Config(pass1_solver="csqp", early_stop_every=0, feasibility_check_every=0)
-CONFIGS = {
-    "before": BEFORE,
-    "stops": Stage3Config(pass1_solver="csqp", early_stop_every=10, feasibility_check_every=5),
-    "feasible-stop": Stage3Config(
-        pass1_solver="csqp", early_stop_every=0, feasibility_check_every=5
-    ),
-    "fddp": Stage3Config(pass1_solver="fddp", early_stop_every=10, feasibility_check_every=5),
-    "joint-rows": Stage3Config(feasibility_check_every=5, limit_rows="joints"),
-    "no-rollout": Stage3Config(rollout_gap=0.0),
-    "no-closure": Stage3Config(closure_gap=0.0),
+#: Each setting's changes to the shipped Stage-3 fields of the sequence's testbed.
+CONFIGS: dict[str, dict[str, object]] = {
+    "shipped": {},
+    "before": {"pass1_solver": "csqp", "early_stop_every": 0, "feasibility_check_every": 0},
+    "stops": {"pass1_solver": "csqp", "early_stop_every": 10, "feasibility_check_every": 5},
+    "fddp": {"pass1_solver": "fddp", "early_stop_every": 10, "feasibility_check_every": 5},
+    "fddp-csqp": {"pass1_solver": "fddp-csqp"},
+    "joint-rows": {"limit_rows": "joints"},
+    "no-rollout": {"rollout_gap": 0.0},
+    "no-closure": {"closure_gap": 0.0},
 }
-#: The shipped configuration of the sequence's testbed (its own settings included).
-SHIPPED = "shipped"
 
 
 def _row(name: str, sequence: str, xy, seconds: float, result, base: float | None) -> str:
@@ -66,6 +62,9 @@ def main() -> None:
     ap.add_argument("--configs", default="before,feasible-stop")
     args = ap.parse_args()
     names = args.configs.split(",")
+    unknown = [n for n in names if n not in CONFIGS]
+    if unknown:
+        ap.error(f"unknown --configs {unknown}; valid: {sorted(CONFIGS)}")
     print(f"{platform.node()}, {os.cpu_count()} CPUs, one plan at a time\n")
     print("| sequence | spawn [m] | Stage 3 | verdict | total [s] | guide [s] | stage 3 [s] "
           "| ratio | iterations | peak RSS [GB] |")  # fmt: skip
@@ -76,11 +75,9 @@ def main() -> None:
             xy = tuple(float(v) for v in spawn.split(","))
             base = None
             for name in names:
-                cfg = (
-                    pipeline_config("full", testbed)
-                    if name == SHIPPED
-                    else dataclasses.replace(pipeline_config("full"), stage3=CONFIGS[name])
-                )
+                shipped = pipeline_config("full", testbed)
+                stage3 = dataclasses.replace(shipped.stage3, **CONFIGS[name])
+                cfg = dataclasses.replace(shipped, stage3=stage3)
                 t0 = time.perf_counter()
                 result = plan(testbed, sequence, xy, None, cfg)
                 seconds = time.perf_counter() - t0
