@@ -142,23 +142,34 @@ def contact_dynamics(model, data, q, v, tau, contacts, gains: tuple[float, float
 
 def cone_violation(wrench: np.ndarray, rotation: np.ndarray, mu: float, foot: bool) -> float:
     """Largest violation [N or N m] of the contact cone of ``wrench`` (world-aligned):
-    the largest of its `cone_rows`, 0 inside."""
-    return float(max(0.0, *(value for _, value in cone_rows(wrench, rotation, mu, foot))))
+    the largest of its `cone_values`, 0 inside."""
+    return float(max(0.0, *cone_values(wrench, rotation, mu, foot)))
+
+
+def cone_values(wrench: np.ndarray, rotation: np.ndarray, mu: float, foot: bool) -> list[float]:
+    """The check's cone rows of a world-aligned ``wrench`` (6,) on a surface of
+    ``rotation`` (its normal the third column) and friction ``mu``, > 0 outside the cone
+    [N, N m]: unilateral ``−f_n``, Coulomb ``‖f_t‖ − μ f_n`` and, for a foot, the centre
+    of pressure ``|τ_x| − h_y f_n``, ``|τ_y| − h_x f_n``."""
+    f = rotation.T @ wrench[:3]
+    ft, fn = float(np.hypot(f[0], f[1])), float(f[2])
+    values = [-fn, ft - mu * fn]
+    if foot:
+        tau = rotation.T @ wrench[3:]
+        hx, hy = FOOT_HALF_SIZE
+        values += [float(abs(tau[0]) - hy * fn), float(abs(tau[1]) - hx * fn)]
+    return values
 
 
 def cone_rows(wrench: np.ndarray, rotation: np.ndarray, mu: float, foot: bool):
-    """The check's cone rows of a world-aligned ``wrench`` (6,) on a surface of
-    ``rotation`` (its normal the third column) and friction ``mu``: a list of (gradient
-    (6,), value) with value > 0 outside the cone [N, N m] — unilateral ``−f_n``, Coulomb
-    ``‖f_t‖ − μ f_n`` and, for a foot, the centre of pressure ``|τ_x| − h_y f_n``,
-    ``|τ_y| − h_x f_n`` (`cone_violation` is their maximum)."""
+    """`cone_values` with their gradients in ``wrench``: a list of (gradient (6,), value)."""
     r = rotation
     f = r.T @ wrench[:3]
-    ft, fn = float(np.hypot(f[0], f[1])), float(f[2])
+    ft = float(np.hypot(f[0], f[1]))
     tangent = np.array([f[0] / ft, f[1] / ft, 0.0]) if ft > 1e-12 else np.zeros(3)
-    rows = [
-        (np.r_[r @ np.array([0.0, 0.0, -1.0]), np.zeros(3)], -fn),
-        (np.r_[r @ (tangent - np.array([0.0, 0.0, mu])), np.zeros(3)], ft - mu * fn),
+    grads = [
+        np.r_[r @ np.array([0.0, 0.0, -1.0]), np.zeros(3)],
+        np.r_[r @ (tangent - np.array([0.0, 0.0, mu])), np.zeros(3)],
     ]
     if foot:
         tau = r.T @ wrench[3:]
@@ -166,8 +177,8 @@ def cone_rows(wrench: np.ndarray, rotation: np.ndarray, mu: float, foot: bool):
         for axis, half in ((0, hy), (1, hx)):
             e = np.zeros(3)
             e[axis] = np.sign(tau[axis])
-            rows.append((np.r_[r @ np.array([0.0, 0.0, -half]), r @ e], abs(tau[axis]) - half * fn))
-    return rows
+            grads.append(np.r_[r @ np.array([0.0, 0.0, -half]), r @ e])
+    return list(zip(grads, cone_values(wrench, rotation, mu, foot), strict=True))
 
 
 def checked_pairs(ctx: RobotContext) -> list[int]:
