@@ -2,16 +2,17 @@
 process, one plan at a time. Each setting is the sequence's shipped configuration
 (`pipeline_config("full", testbed)`, the testbed's own settings included) with a few
 Stage-3 fields changed: "shipped" (none), "before" (no feasibility stop: the settings of
-the first Table I run), "stops" (the early stop every 10 iterations too), "fddp" (FDDP
-pass 1 with limit barriers, and the early stop), "fddp-csqp" (``fddp_iters`` FDDP
-iterations, then CSQP pass 1), "joint-rows" (joint-position limit rows only),
+the first Table I run), "feasible-stop" (CSQP pass 1 and the feasibility stop, no early
+stop), "stops" (the early stop every 10 iterations too), "fddp" (FDDP pass 1 with limit
+barriers, and the early stop), "fddp-csqp" (``fddp_iters`` FDDP iterations, then CSQP
+pass 1), "joint-rows" (joint-position limit rows only),
 "no-rollout" (no closed-loop rollout in the feasibility stop) and "no-closure" (no gap
 closure in it). Prints one markdown table: the verdict, wall time [s] per stage, each
 run's time as a ratio of the first setting's run of the same plan, the iterations per
 pass, and the process's peak resident memory so far [GB].
 
     .venv/bin/python benchmarks/bench_stage3_speed.py [--sequences hole_step_over ...]
-        [--spawns 0,0 0.02,-0.03] [--configs before,stops,fddp,fddp-csqp,joint-rows,
+        [--spawns 0,0 0.02,-0.03] [--configs before,feasible-stop,stops,fddp,fddp-csqp,joint-rows,
         no-rollout,no-closure,shipped]
 """
 
@@ -31,6 +32,7 @@ from cwbp_planner.pipeline import pipeline_config, plan
 CONFIGS: dict[str, dict[str, object]] = {
     "shipped": {},
     "before": {"pass1_solver": "csqp", "early_stop_every": 0, "feasibility_check_every": 0},
+    "feasible-stop": {"pass1_solver": "csqp", "early_stop_every": 0, "feasibility_check_every": 5},
     "stops": {"pass1_solver": "csqp", "early_stop_every": 10, "feasibility_check_every": 5},
     "fddp": {"pass1_solver": "fddp", "early_stop_every": 10, "feasibility_check_every": 5},
     "fddp-csqp": {"pass1_solver": "fddp-csqp"},
@@ -71,11 +73,11 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|---|---|")
     for sequence in args.sequences:
         testbed = _testbed(sequence)
+        shipped = pipeline_config("full", testbed)
         for spawn in args.spawns:
             xy = tuple(float(v) for v in spawn.split(","))
             base = None
             for name in names:
-                shipped = pipeline_config("full", testbed)
                 stage3 = dataclasses.replace(shipped.stage3, **CONFIGS[name])
                 cfg = dataclasses.replace(shipped, stage3=stage3)
                 t0 = time.perf_counter()

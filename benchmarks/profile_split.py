@@ -55,9 +55,10 @@ def main() -> None:
     ap.add_argument("profile", type=Path, help="py-spy --format raw output")
     args = ap.parse_args()
     lines = args.profile.read_text().splitlines()
-    print(f"{args.profile}: {split(lines, [])[1]} samples")
     for title, rules in (("kind", KINDS), ("pass", PASSES)):
         counts, total = split(lines, rules)
+        if title == "kind":
+            print(f"{args.profile}: {total} samples")
         print(f"\n| by {title} | share |\n|---|---|")
         for label, n in counts.most_common():
             print(f"| {label} | {100 * n / max(total, 1):.1f} % |")
