@@ -95,6 +95,14 @@ def _build_dataset_arguments(p: argparse.ArgumentParser) -> None:
         help="override one planner setting for every job, recorded in each job spec and "
         "the dataset (repeatable), e.g. --set stage3.max_qp_iters=300",
     )
+    p.add_argument(
+        "--warm-start",
+        default=None,
+        metavar="DATASET",
+        help="start each job's Stage 3 from the closest feasible plan of its sequence in "
+        "DATASET (a registry name or a path) at another spawn, retargeted to its own, in "
+        "place of the two passes (the job spec records it)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -155,6 +163,7 @@ def _build_dataset(a: argparse.Namespace) -> int:
     from cwbp_planner.build.driver import build_dataset, build_meta, dataset_name_for
     from cwbp_planner.build.executors import make_executor
     from cwbp_planner.build.jobs import (
+        assign_warm_starts,
         describe_job_module,
         expand_jobs,
         job_configs,
@@ -177,6 +186,8 @@ def _build_dataset(a: argparse.Namespace) -> int:
         knee_mode=a.knee_mode,
         testbed_configs=configs,
     )
+    if a.warm_start:
+        specs = assign_warm_starts(specs, a.warm_start)
     name, note = (a.name, None) if a.name else dataset_name_for(a.out)
     if note:
         print(f"note: {note}")

@@ -15,6 +15,9 @@ A planner plugs in as a module with two functions, named by import path
     def run_job(spec: JobSpec) -> cwbp_gym.dataset.Plan: ...    # deterministic in spec
     def describe_planner() -> PlannerDescription: ...            # layout, robot hash, config
 
+A spec may name a plan to start from (`JobSpec.warm_start`, set by `assign_warm_starts`
+for ``build-dataset --warm-start``); what a planner makes of it is its own.
+
 `run_job` returns a Plan (feasible or not, with its verdict); the driver stamps the spec's
 provenance (job id, hashes, testbed, ...) onto it. Raising `PlanInfeasible` or any other
 exception records the job as failed without a plan.
@@ -28,6 +31,7 @@ import hashlib
 import importlib
 import importlib.util
 import json
+import os
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from cwbp_gym.dataset import Plan, RobotLayout
+from cwbp_gym.dataset import Plan, RobotLayout, load_dataset
 from cwbp_gym.errors import CwbpError, RegistryError
 
 __all__ = [
@@ -94,10 +98,16 @@ class JobSpec:
     planner_config: str  # canonical JSON of the planner configuration
     testbed_hash: str
     sequence_hash: str
+    #: The plan this job starts from, ``DATASET#JOB_ID`` (a registry name or a path, then
+    #: a plan of it), or "" to plan from scratch. Left out of the JSON when "", so a
+    #: job from scratch keeps the id it had before the field existed.
+    warm_start: str = ""
 
     def to_json(self) -> str:
         """Canonical JSON: sorted keys, no whitespace; floats round-trip exactly."""
         d = dataclasses.asdict(self)
+        if not self.warm_start:
+            del d["warm_start"]
         d["initial_base_xy"] = list(self.initial_base_xy)
         d["planner_config"] = json.loads(self.planner_config)
         return json.dumps(d, sort_keys=True, separators=(",", ":"))
@@ -267,6 +277,52 @@ def expand_jobs(
     if len(set(ids)) != len(ids):
         raise CwbpError("duplicate job specs: targets list a testbed/sequence/knee style twice")
     return specs
+
+
+def warm_start_ref(dataset: str | os.PathLike[str], job_id: str) -> str:
+    """The `JobSpec.warm_start` of plan ``job_id`` of ``dataset`` (a registry name, or a
+    path, which is made absolute so that any worker finds it)."""
+    text = os.fspath(dataset)
+    if Path(text).is_file():
+        text = str(Path(text).resolve())
+    return f"{text}#{job_id}"
+
+
+def split_warm_start(ref: str) -> tuple[str, str]:
+    """``(dataset, job_id)`` of a `JobSpec.warm_start`; `CwbpError` if it is not one."""
+    dataset, sep, job_id = ref.rpartition("#")
+    if not sep or not job_id:
+        raise CwbpError(f"warm start {ref!r}: expected DATASET#JOB_ID")
+    if not dataset:
+        raise CwbpError(f"warm start {ref!r} names no dataset to load plan {job_id} from")
+    return dataset, job_id
+
+
+def assign_warm_starts(specs: Sequence[JobSpec], dataset: str | os.PathLike[str]) -> list[JobSpec]:
+    """``specs``, each to start from the closest (initial base x, y) feasible plan of
+    ``dataset`` of its testbed, sequence and knee style at another spawn (more than 1 mm
+    away: a plan is never its own start). `CwbpError` naming the job when there is none."""
+    plans = load_dataset(dataset).plans
+    out = []
+    for spec in specs:
+        xy = np.asarray(spec.initial_base_xy, float)
+        pool = [
+            p
+            for p in plans
+            if (p.testbed, p.sequence, p.knee_style)
+            == (spec.testbed, spec.sequence, spec.knee_style)
+            and p.tau is not None
+            and np.linalg.norm(p.initial_base_xy - xy) > 1e-3
+        ]
+        if not pool:
+            raise CwbpError(
+                f"warm start from {os.fspath(dataset)}: no feasible dynamic plan of "
+                f"{spec.testbed}/{spec.sequence} ({spec.knee_style} knees) at another spawn "
+                f"for job {spec.job_id}"
+            )
+        src = min(pool, key=lambda p: float(np.linalg.norm(p.initial_base_xy - xy)))
+        out.append(dataclasses.replace(spec, warm_start=warm_start_ref(dataset, src.job_id)))
+    return out
 
 
 def stamp(plan: Plan, spec: JobSpec) -> Plan:

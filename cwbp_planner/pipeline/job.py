@@ -9,11 +9,11 @@ import json
 import numpy as np
 import pinocchio as pin
 
-from cwbp_gym.dataset import DatasetMeta, Plan
+from cwbp_gym.dataset import DatasetMeta, Plan, iter_plans
 from cwbp_gym.errors import PlanInfeasible
 from cwbp_gym.robot import g1
 from cwbp_gym.robot.layout import dataset_layout
-from cwbp_planner.build.jobs import JobSpec, PlannerDescription
+from cwbp_planner.build.jobs import JobSpec, PlannerDescription, split_warm_start
 from cwbp_planner.pipeline.config import TESTBED_SETTINGS, PipelineConfig, pipeline_config
 from cwbp_planner.pipeline.plan import plan
 
@@ -34,10 +34,20 @@ def run_job(spec: JobSpec) -> Plan:
     """Plan one job spec with the whole configuration it carries (an unknown key in it is
     a `CwbpError`). A job whose guides fail (no trajectory to store) raises
     `PlanInfeasible` with the planner's reason, which the build records as the job's
-    failure."""
+    failure. A spec with a ``warm_start`` starts Stage 3 from that plan (`plan`)."""
     cfg = PipelineConfig.from_dict(json.loads(spec.planner_config))
+    source = None
+    if spec.warm_start:
+        dataset, job_id = split_warm_start(spec.warm_start)
+        source = next(iter_plans(dataset, [job_id]))
     result = plan(
-        spec.testbed, spec.sequence, spec.initial_base_xy, spec.knee_style, cfg, spec=spec
+        spec.testbed,
+        spec.sequence,
+        spec.initial_base_xy,
+        spec.knee_style,
+        cfg,
+        spec=spec,
+        warm_start=source,
     )
     if result.report is None:
         raise PlanInfeasible(result.plan.feasibility.reason)

@@ -24,6 +24,7 @@ from cwbp_planner.stage3.polish import check_result, polish_plan, wants_polish
 from cwbp_planner.stage3.problem import EnvironmentObstacle, Stage3Phase
 from cwbp_planner.stage3.reference import schedule_reference
 from cwbp_planner.stage3.testbed import environment_obstacles, ik_collisions, stage3_phases
+from cwbp_planner.stage3.warm_start import check_source, solve_warm, warm_start_result
 
 
 @dataclass
@@ -35,9 +36,12 @@ class PipelineResult:
     guide: KinematicGuide | None
 
 
-def job_spec(tb: Testbed, seq: Sequence, base_xy, cfg: PipelineConfig, trial: int = 0) -> JobSpec:
-    """The job spec of planning ``seq`` on ``tb`` from ``base_xy`` [m] with ``cfg``: what
-    ``build-dataset`` would run, so a plan made here has the same job id and seed."""
+def job_spec(
+    tb: Testbed, seq: Sequence, base_xy, cfg: PipelineConfig, trial: int = 0, warm_start: str = ""
+) -> JobSpec:
+    """The job spec of planning ``seq`` on ``tb`` from ``base_xy`` [m] with ``cfg`` (and
+    ``warm_start``, `JobSpec.warm_start`): what ``build-dataset`` would run, so a plan made
+    here has the same job id and seed."""
     return JobSpec(
         testbed=tb.name,
         sequence=seq.name,
@@ -47,6 +51,7 @@ def job_spec(tb: Testbed, seq: Sequence, base_xy, cfg: PipelineConfig, trial: in
         planner_config=canonical_json(cfg.to_dict()),
         testbed_hash=tb.definition_hash,
         sequence_hash=seq.definition_hash,
+        warm_start=warm_start,
     )
 
 
@@ -58,12 +63,15 @@ def plan(
     config: PipelineConfig | str = "full",
     *,
     spec: JobSpec | None = None,
+    warm_start: Plan | None = None,
 ) -> PipelineResult:
     """Plan ``sequence`` on ``testbed`` from ``initial_base_xy`` [m] (Stages 1-3, the
     polish and the gap closure) with ``config``: a configuration, or a Table I name
     (with the testbed's own settings, `config.TESTBED_SETTINGS`). ``spec``: the job spec
     it runs for (default: `job_spec` of the arguments), which gives the plan its id and
-    provenance.
+    provenance. ``warm_start``: a plan of the same sequence from another spawn; Stage 3
+    then starts from it, retargeted to this spawn (`stage3.warm_start`), in place of its
+    two passes.
 
     Never raises for an infeasible plan: the `Plan` carries the verdict and its reason."""
     tb = load_testbed(testbed) if isinstance(testbed, str) else testbed
@@ -72,7 +80,10 @@ def plan(
     if knee_style is not None and knee_style != seq.knee_style:
         seq = seq.with_knee_style(knee_style)
     base_xy = np.asarray(initial_base_xy, float)
-    spec = spec or job_spec(tb, seq, base_xy, cfg)
+    # A plan given in memory has no dataset to name: "#JOB_ID".
+    spec = spec or job_spec(
+        tb, seq, base_xy, cfg, warm_start=f"#{warm_start.job_id}" if warm_start else ""
+    )
     times: dict[str, float] = {}
     iters: dict[str, int] = {}
     t0 = time.perf_counter()
@@ -88,11 +99,17 @@ def plan(
     s3 = cfg.stage3
     t1 = time.perf_counter()
     problem = stage3_problem(ctx, s3, q0, phases, guide, obstacles)
-    result = solve_stage3(problem, s3, ctx)
-    report = check_result(ctx, problem, result, s3)
-    if wants_polish(report, s3):
-        result, report = polish_plan(ctx, problem, s3, result, report)
-    result, report = close_plan(ctx, problem, s3, result, report)
+    if warm_start is not None:
+        check_source(warm_start, seq.name, seq.knee_style, problem.knot_times(s3.dt))
+        _, source_phases, _ = stage3_inputs(tb, seq, warm_start.initial_base_xy)
+        guess = warm_start_result(ctx, s3, problem, warm_start, source_phases)
+        result, report = solve_warm(ctx, problem, s3, guess)
+    else:
+        result = solve_stage3(problem, s3, ctx)
+        report = check_result(ctx, problem, result, s3)
+        if wants_polish(report, s3):
+            result, report = polish_plan(ctx, problem, s3, result, report)
+        result, report = close_plan(ctx, problem, s3, result, report)
     times["stage3"] = time.perf_counter() - t1  # the passes, the polish, the gap closure
     for name, st in result.passes.items():
         iters[f"stage3_{name}"] = st.iterations

@@ -98,3 +98,45 @@ def test_ray_executor_needs_ray() -> None:
         pytest.skip("ray is installed")
     with pytest.raises(MissingDependencyError, match=r"cwbp\[ray\]"):
         make_executor("ray", workers=1, job_timeout=None, max_retries=0)
+
+
+def test_warm_start_is_part_of_the_id_only_when_set() -> None:
+    import dataclasses
+    import json
+
+    from cwbp_planner.build.jobs import split_warm_start, warm_start_ref
+
+    spec = expand_jobs(TARGETS, trials=1, planner_config=CFG)[0]
+    assert "warm_start" not in json.loads(spec.to_json())  # ids from before the field
+    warm = dataclasses.replace(spec, warm_start=warm_start_ref("cwbp-g1-v11", "0123abcd"))
+    assert warm.job_id != spec.job_id
+    assert JobSpec.from_json(warm.to_json()) == warm
+    assert JobSpec.from_json(spec.to_json()) == spec
+    assert split_warm_start(warm.warm_start) == ("cwbp-g1-v11", "0123abcd")
+    with pytest.raises(CwbpError, match="DATASET#JOB_ID"):
+        split_warm_start("cwbp-g1-v11")
+    with pytest.raises(CwbpError, match="names no dataset"):
+        split_warm_start("#0123abcd")
+
+
+def test_warm_starts_take_the_closest_plan_at_another_spawn(tmp_path: Path) -> None:
+    """Each job starts from the nearest feasible plan of its sequence and knee style, never
+    from a plan at its own spawn; a job with none is refused by name."""
+    import dataclasses
+
+    import numpy as np
+
+    from cwbp_gym.dataset import load_dataset
+    from cwbp_planner.build.jobs import assign_warm_starts, split_warm_start
+
+    plans = load_dataset("cwbp-g1-v11", sequence="hole_step_over").plans
+    mine = plans[0]
+    spec = JobSpec.from_json(mine.job_spec)
+    (got,) = assign_warm_starts([spec], "cwbp-g1-v11")
+    dataset, job_id = split_warm_start(got.warm_start)
+    assert dataset == "cwbp-g1-v11" and job_id != mine.job_id
+    dist = {p.job_id: np.linalg.norm(p.initial_base_xy - mine.initial_base_xy) for p in plans}
+    assert dist[job_id] == min(d for j, d in dist.items() if j != mine.job_id)
+    other = dataclasses.replace(spec, knee_style="no-such-style")
+    with pytest.raises(CwbpError, match=r"no feasible dynamic plan.*no-such-style"):
+        assign_warm_starts([other], "cwbp-g1-v11")
