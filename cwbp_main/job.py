@@ -2,7 +2,9 @@
 
 1. render the testbed with the sequence's contact targets;
 2. plan ``obstructed_left_step`` (seeded spawn) with ``cwbp-planner build-dataset``
-   (Stages 1-3) into a one-plan dataset, and draw its kinematic guide;
+   into a one-plan dataset: Stages 1-2, then Stage 3 from the closest plan of the shipped
+   dataset at another spawn, retargeted (``--warm-start``; ``--from-scratch``: both
+   passes, as Table I), and draw its kinematic guide;
 3. show the plan itself: ``plan.mp4``, the planned motion played kinematically (no
    physics) with its contacts and forces, and ``plan.png``, a poster of its phases;
 4. make ``G1ConfinedTrack-ObstructedHole-v0`` on that dataset, replay the plan with zero
@@ -57,21 +59,25 @@ def render_testbed_step(out: Path, artefacts: Artefacts) -> None:
     artefacts[path] = f"the {TESTBED} testbed with the {SEQUENCE} contact targets"
 
 
-def plan_step(out: Path, artefacts: Artefacts) -> Dataset | None:
-    """Plan the sequence with ``cwbp-planner build-dataset`` into a one-plan dataset; the
-    dataset with every plan (feasible or not), None when no plan was produced."""
+def plan_step(out: Path, artefacts: Artefacts, warm_start: str | None) -> Dataset | None:
+    """Plan the sequence with ``cwbp-planner build-dataset`` into a one-plan dataset, its
+    Stage 3 from the closest plan of dataset ``warm_start`` at another spawn (None: from
+    scratch); the dataset with every plan (feasible or not), None when no plan was
+    produced."""
     from cwbp_gym.dataset import load_dataset
     from cwbp_planner.build.jobs import registry_targets
     from cwbp_planner.cli import main as planner_cli
 
-    _step(f"plan {SEQUENCE} (Stages 1-3) with cwbp-planner build-dataset")
+    how = f"Stage 3 warm-started from {warm_start}" if warm_start else "Stages 1-3"
+    _step(f"plan {SEQUENCE} ({how}) with cwbp-planner build-dataset")
     target = next(t for t in registry_targets() if t.sequence == SEQUENCE)
     targets, dataset = out / "targets.json", out / "cwbp-main-v1.h5"
     targets.write_text(json.dumps([{**target.__dict__}]))
     artefacts[targets] = "the build-dataset target (testbed, sequence, spawn domain)"
+    warm = ["--warm-start", warm_start] if warm_start else []
     planner_cli(
         ["build-dataset", "--targets", str(targets), "--trials", "1", "--workers", "1",
-         "--out", str(dataset), "--overwrite", "--sample-seed", "0"]
+         "--out", str(dataset), "--overwrite", "--sample-seed", "0", *warm]
     )  # fmt: skip
     data = load_dataset(dataset, feasible=None) if dataset.is_file() else None
     if data is None or not data.plans:
@@ -175,6 +181,12 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("out/main"), help="output folder")
     parser.add_argument("--episodes", type=int, default=3, help="evaluation episodes")
+    parser.add_argument(
+        "--from-scratch",
+        action="store_true",
+        help="plan Stage 3 with both passes (Table I's protocol) instead of from the "
+        "closest plan of the default dataset at another spawn",
+    )
     args = parser.parse_args(argv)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -182,7 +194,9 @@ def main(argv: list[str] | None = None) -> int:
 
     t0, artefacts = time.perf_counter(), {}
     render_testbed_step(out, artefacts)
-    data = plan_step(out, artefacts)
+    from cwbp_gym.envs.registration import DEFAULT_DATASET
+
+    data = plan_step(out, artefacts, None if args.from_scratch else DEFAULT_DATASET)
     if data is None:
         return 1
     guide_step(out, data.plans[0], artefacts)

@@ -73,6 +73,10 @@ class Trial:
     joint_margin: list[float] = field(default_factory=list)
 
 
+#: The row suffix of trials warm-started from another plan (`trials_from_dataset`).
+WARM_SUFFIX = "+warm"
+
+
 def spawn_positions(testbed, trials: int, seed: int = 0) -> list[tuple[float, float]]:
     """``trials`` base positions (x, y) [m] uniform in the spawn domain (seeded)."""
     rng = np.random.default_rng(seed)
@@ -126,8 +130,10 @@ def trials_from_dataset(source) -> tuple[str, list[Trial]]:
     per job, in file order: a plan's stored verdict and reason, its stage times summed
     [s], its iterations and its Fig. 5 margins (`plan_margins`); a job that left no plan
     (crash, timeout, error; the file's failure records) is a failed trial with its
-    message. A plan whose testbed definition differs from the registry's raises
-    `CwbpError` (its margins would be measured against other obstacles)."""
+    message. A plan warm-started from another (`JobSpec.warm_start`) is a trial of
+    ``CONFIG+warm``, its own row: Table I plans every trial from scratch. A plan whose
+    testbed definition differs from the registry's raises `CwbpError` (its margins would
+    be measured against other obstacles)."""
     from cwbp_gym.dataset.reader import iter_plans, read_failures, read_meta
     from cwbp_gym.registry import definition_hash
     from cwbp_planner.stage3 import RobotContext
@@ -150,7 +156,7 @@ def trials_from_dataset(source) -> tuple[str, list[Trial]]:
         min_d, margin = plan_margins(plan, contexts[plan.testbed])
         trials.append(
             Trial(
-                config=config,
+                config=f"{config}{WARM_SUFFIX}" if plan.spec.get("warm_start") else config,
                 sequence=plan.sequence,
                 base_xy=(float(plan.initial_base_xy[0]), float(plan.initial_base_xy[1])),
                 feasible=bool(plan.feasibility.feasible),
@@ -165,9 +171,10 @@ def trials_from_dataset(source) -> tuple[str, list[Trial]]:
         )
     for rec in read_failures(source):
         spec = json.loads(rec["job_spec"])
+        row = f"{config}{WARM_SUFFIX}" if spec.get("warm_start") else config
         trials.append(
             _failed_trial(
-                (config, spec["sequence"], spec["initial_base_xy"]),
+                (row, spec["sequence"], spec["initial_base_xy"]),
                 f"{rec['kind']}: {rec['message']}",
             )
         )
@@ -187,7 +194,9 @@ def write_tables(trials: list[Trial], out: Path) -> None:
 
     out.mkdir(parents=True, exist_ok=True)
     _write_trials(trials, out)
-    all_configs = [c for c in PIPELINE_CONFIGS if any(t.config == c for t in trials)]
+    present = list(dict.fromkeys(t.config for t in trials))
+    all_configs = [c for c in PIPELINE_CONFIGS if c in present]
+    all_configs += [c for c in present if c not in all_configs]  # warm-started rows last
     all_seqs = [s for s in list_sequences() if any(t.sequence == s for t in trials)]
     table = markdown_table(trials, all_configs, all_seqs)
     (out / "table1.md").write_text(f"{table}\n\n{timing_table(trials, all_configs)}\n")
@@ -213,7 +222,9 @@ def markdown_table(trials: list[Trial], configs: list[str], sequences: list[str]
     for c in configs:
         row = [cell([t for t in trials if t.config == c and t.sequence == s]) for s in sequences]
         lines.append(f"| {c} (here) | " + " | ".join(row) + " |")
-        paper = [PAPER_TABLE1.get(c, {}).get(s, "0/10") for s in sequences]
+        # A warm-started row beside the paper's row of its configuration, from scratch.
+        ref = PAPER_TABLE1.get(c.removesuffix(WARM_SUFFIX), {})
+        paper = [ref.get(s, "0/10") for s in sequences]
         lines.append(f"| {c} (paper) | " + " | ".join(paper) + " |")
     return "\n".join(lines)
 

@@ -213,6 +213,25 @@ def test_benchmark_cells_and_table_layout():
     assert "| full (here) | 2/3 (12 (3)) |" in table and "| full (paper) |" in table
 
 
+def test_warm_started_trials_are_their_own_row_beside_the_papers_from_scratch(tmp_path):
+    import dataclasses
+
+    seq = "hole_step_on"
+    scratch = benchmark.Trial(
+        config="full", sequence=seq, base_xy=(0, 0), feasible=True, reason="", solve_time=200.0
+    )
+    warm = dataclasses.replace(scratch, config="full" + benchmark.WARM_SUFFIX, solve_time=30.0)
+    benchmark.write_tables([warm, scratch], tmp_path)
+    md = (tmp_path / "table1.md").read_text()
+    paper = benchmark.PAPER_TABLE1["full"][seq]
+    lines = md.splitlines()
+    assert lines.index("| full (here) | 1/1 (200) |") < lines.index(
+        "| full+warm (here) | 1/1 (30) |"
+    )
+    assert f"| full+warm (paper) | {paper} |" in lines
+    assert "| full+warm | 1/1 | 1 | 30 | 30 | 30 |" in lines
+
+
 @pytest.mark.slow
 def test_full_pipeline_plans_obstructed_left_step_feasibly():
     result = pipeline.plan("ObstructedHole", "obstructed_left_step", (0.0, 0.0), None, "full")
