@@ -3,6 +3,7 @@ stage, returning a `cwbp_gym.dataset.Plan` with its independently checked verdic
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 
@@ -18,7 +19,8 @@ from cwbp_planner.pipeline.assemble import assemble_plan, failed_plan
 from cwbp_planner.pipeline.baselines import build_guide
 from cwbp_planner.pipeline.config import PipelineConfig, pipeline_config
 from cwbp_planner.stage3 import RobotContext, Stage3Config, Stage3Problem, solve_stage3
-from cwbp_planner.stage3.feasibility import FeasibilityReport
+from cwbp_planner.stage3.csqp import Stage3Result
+from cwbp_planner.stage3.feasibility import FeasibilityReport, violation
 from cwbp_planner.stage3.gap_closure import close_plan
 from cwbp_planner.stage3.polish import check_result, polish_plan, wants_polish
 from cwbp_planner.stage3.problem import EnvironmentObstacle, Stage3Phase
@@ -104,18 +106,51 @@ def plan(
         _, source_phases, _ = stage3_inputs(tb, seq, warm_start.initial_base_xy)
         guess = warm_start_result(ctx, s3, problem, warm_start, source_phases)
         result, report = solve_warm(ctx, problem, s3, guess)
+        if not report.feasible:
+            # The warm start only saves time: a plan it leaves infeasible is planned from
+            # scratch as well, and the closer to feasible of the two is kept.
+            result, report = keep_closer(
+                (result, report), solve_from_scratch(ctx, problem, s3), prefix="warm_"
+            )
     else:
-        result = solve_stage3(problem, s3, ctx)
-        report = check_result(ctx, problem, result, s3)
-        if wants_polish(report, s3):
-            result, report = polish_plan(ctx, problem, s3, result, report)
-        result, report = close_plan(ctx, problem, s3, result, report)
+        result, report = solve_from_scratch(ctx, problem, s3)
     times["stage3"] = time.perf_counter() - t1  # the passes, the polish, the gap closure
     for name, st in result.passes.items():
         iters[f"stage3_{name}"] = st.iterations
     return PipelineResult(
         assemble_plan(spec, guide, phases, result, report, ctx, times, iters), report, guide
     )
+
+
+def solve_from_scratch(
+    ctx: RobotContext, problem: Stage3Problem, s3: Stage3Config
+) -> tuple[Stage3Result, FeasibilityReport]:
+    """Stage 3 from the IK reference: both passes, the polish when the check rejects the
+    plan by a little, the gap closure; the plan and its independent check."""
+    result = solve_stage3(problem, s3, ctx)
+    report = check_result(ctx, problem, result, s3)
+    if wants_polish(report, s3):
+        result, report = polish_plan(ctx, problem, s3, result, report)
+    return close_plan(ctx, problem, s3, result, report)
+
+
+def keep_closer(
+    first: tuple[Stage3Result, FeasibilityReport],
+    second: tuple[Stage3Result, FeasibilityReport],
+    *,
+    prefix: str,
+) -> tuple[Stage3Result, FeasibilityReport]:
+    """The attempt of the two closer to feasible (`feasibility.violation`; ``first`` on a
+    tie), carrying the passes of both: ``first``'s renamed ``prefix + name`` (a name that
+    already starts with ``prefix`` kept), the other attempt's marked ``rejected``."""
+    (r1, rep1), (r2, rep2) = first, second
+    keep_first = violation(rep1) <= violation(rep2)
+    for st in (r2 if keep_first else r1).passes.values():
+        st.rejected = True
+    renamed = {(k if k.startswith(prefix) else prefix + k): v for k, v in r1.passes.items()}
+    passes = {**renamed, **r2.passes}
+    kept, rep = (r1, rep1) if keep_first else (r2, rep2)
+    return dataclasses.replace(kept, passes=passes), rep
 
 
 def stage3_inputs(

@@ -9,10 +9,13 @@ held contact frame by the change of its target (a swing frame by that change int
 in time between the knots that hold it); `solve_warm` then closes the result's dynamics
 gaps (`gap_closure`), polishes it (`polish`) when the independent check still rejects it
 by a little, and closes it again: the same finishing steps a plan from scratch ends with,
-without its two passes.
+without its two passes. A warm start that ends infeasible is planned from scratch too
+(`pipeline.plan`), so it loses no plan the two passes find (up to their wall-clock caps).
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pinocchio as pin
@@ -36,6 +39,11 @@ BASE_TRANSLATION_WEIGHT = 0.1
 RETARGET_STEPS = 2
 #: Joint positions are kept this far inside their limits [rad] after the step.
 LIMIT_INSET = 1e-4
+#: CSQP iterations per polish of a warm-started plan (from scratch: ``polish_iters``,
+#: 100). Of the 50 `cwbp-g1-v12` jobs, every warm polish that ended feasible took at most
+#: 40; those that ran on (87-97 iterations, 240-500 s) ended infeasible, and the plan is
+#: then planned from scratch anyway (`pipeline.plan`).
+WARM_POLISH_ITERS = 50
 
 
 def frame_shifts(
@@ -175,8 +183,9 @@ def solve_warm(
     ctx: RobotContext, problem: Stage3Problem, cfg: Stage3Config, guess: Stage3Result
 ) -> tuple[Stage3Result, FeasibilityReport]:
     """Finish the retargeted plan ``guess``: its gap closure, the polish when the check
-    still rejects it by a little (`polish.wants_polish`), the closure again. Returns the
-    plan and its independent check."""
+    still rejects it by a little (`polish.wants_polish`; at most `WARM_POLISH_ITERS`
+    iterations each), the closure again. Returns the plan and its independent check."""
+    cfg = dataclasses.replace(cfg, polish_iters=min(cfg.polish_iters, WARM_POLISH_ITERS))
     report = check_result(ctx, problem, guess, cfg)
     result, report = close_plan(ctx, problem, cfg, guess, report)
     if wants_polish(report, cfg):

@@ -4,6 +4,7 @@ warm-started plan passes the independent check (dynamics defect recomputed)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -128,3 +129,71 @@ def test_warm_started_plan_passes_the_independent_check(setting):
     assert json.loads(r.plan.job_spec)["warm_start"] == "#c61119c10eb2bcb1"
     assert r.plan.job_id != target.job_id  # another job than the plan from scratch
     assert job.dynamics_defect(r.plan, read_meta(DATASET)) <= 1e-3
+
+
+def _attempt(defect: float, *names: str):
+    from cwbp_planner.stage3.csqp import PassStats, Stage3Result
+    from cwbp_planner.stage3.feasibility import FeasibilityReport
+
+    result = Stage3Result(
+        t=np.zeros(2), xs=np.full((2, 1), defect), us=np.zeros((1, 1)), forces={},
+        phase_index=np.zeros(2, int), passes={n: PassStats(iterations=1) for n in names},
+    )  # fmt: skip
+    report = FeasibilityReport(
+        feasible=defect <= 1e-3, reason="", dynamics_defect=defect, max_penetration=0.0,
+        joint_position_violation=0.0, joint_velocity_violation=0.0, torque_violation=0.0,
+        cone_violation=0.0,
+    )  # fmt: skip
+    return result, report
+
+
+def test_keep_closer_keeps_the_better_attempt_with_both_attempts_passes():
+    from cwbp_planner.pipeline.plan import keep_closer
+
+    warm = _attempt(2e-3, "warm_start", "gap_closure", "polish")
+    scratch = _attempt(5e-4, "pass1", "pass2_continuation")
+    result, report = keep_closer(warm, scratch, prefix="warm_")
+    assert report is scratch[1] and result.xs[0, 0] == 5e-4
+    assert list(result.passes) == [
+        "warm_start", "warm_gap_closure", "warm_polish", "pass1", "pass2_continuation"
+    ]  # fmt: skip
+    assert all(result.passes[k].rejected for k in ("warm_start", "warm_polish"))
+    assert not result.passes["pass1"].rejected
+    # The warm attempt wins a tie, and then the scratch passes are the rejected ones.
+    warm, scratch = _attempt(2e-3, "warm_start"), _attempt(2e-3, "pass1")
+    result, report = keep_closer(warm, scratch, prefix="warm_")
+    assert report is warm[1] and result.passes["pass1"].rejected
+    assert not result.passes["warm_start"].rejected
+
+
+def test_an_infeasible_warm_start_is_planned_from_scratch_too(setting, monkeypatch):
+    """The wiring of `plan`: the warm attempt first, the two passes only when its plan is
+    rejected (both replaced by fakes here: the real scratch plan takes minutes)."""
+    import importlib
+
+    plan_module = importlib.import_module("cwbp_planner.pipeline.plan")
+    tb, seq, plans, _ = setting
+    by_id = {p.job_id: p for p in plans}
+    src, target = by_id["c61119c10eb2bcb1"], by_id["68970a8fa225f4a9"]
+    calls = []
+
+    def attempt(guess, defect, *names):
+        result, report = _attempt(defect, *names)
+        return dataclasses.replace(guess, passes=result.passes), report
+
+    def fake_warm(ctx, problem, cfg, guess):
+        calls.append("warm")
+        fake_warm.guess = guess
+        return attempt(guess, 5e-2, "warm_start", "polish")
+
+    def fake_scratch(ctx, problem, cfg):
+        calls.append("scratch")
+        return attempt(fake_warm.guess, 1e-1, "pass1")
+
+    monkeypatch.setattr(plan_module, "solve_warm", fake_warm)
+    monkeypatch.setattr(plan_module, "solve_from_scratch", fake_scratch)
+    r = plan_module.plan(tb, seq, target.initial_base_xy, warm_start=src)
+    assert calls == ["warm", "scratch"]
+    iters = r.plan.solver_iterations
+    assert "stage3_warm_start" in iters and "stage3_warm_polish" in iters
+    assert "stage3_pass1" in iters  # the scratch attempt ran and is recorded
