@@ -27,6 +27,8 @@ KINDS: list[tuple[str, tuple[str, ...]]] = [
 ]
 PASSES: list[tuple[str, tuple[str, ...]]] = [
     ("polish", ("polish_stage3",)),
+    ("warm start: retargeting the source plan", ("warm_start_result",)),
+    ("gap closure of the plan (close_plan)", ("close_plan",)),
     ("pass 2 (continuation, active set)", ("collision_pass (", "solve_pass2")),
     ("pass 1", ("solve_stage3",)),
     ("guides (Stages 1-2)", ("plan_guide", "guides/")),

@@ -104,8 +104,8 @@ def plan(
     if warm_start is not None:
         check_source(warm_start, seq.name, seq.knee_style, problem.knot_times(s3.dt))
         _, source_phases, _ = stage3_inputs(tb, seq, warm_start.initial_base_xy)
-        guess = warm_start_result(ctx, s3, problem, warm_start, source_phases)
-        result, report = solve_warm(ctx, problem, s3, guess)
+        guess, report = warm_start_result(ctx, s3, problem, warm_start, source_phases)
+        result, report = solve_warm(ctx, problem, s3, guess, report)
         if not report.feasible:
             # The warm start only saves time: a plan it leaves infeasible is planned from
             # scratch as well, and the closer to feasible of the two is kept.

@@ -24,8 +24,8 @@ from cwbp_gym.dataset import Plan
 from cwbp_gym.errors import CwbpError
 from cwbp_gym.robot import FOOT_FRAMES
 from cwbp_planner.stage3.config import Stage3Config
-from cwbp_planner.stage3.csqp import PassStats, Stage3Result, knot_forces
-from cwbp_planner.stage3.feasibility import FeasibilityReport, check_result
+from cwbp_planner.stage3.csqp import PassStats, Stage3Result
+from cwbp_planner.stage3.feasibility import FeasibilityReport, check_plan
 from cwbp_planner.stage3.gap_closure import close_plan
 from cwbp_planner.stage3.polish import polish_plan, wants_polish
 from cwbp_planner.stage3.problem import RobotContext, Stage3Phase, Stage3Problem, phase_index
@@ -160,33 +160,42 @@ def warm_start_result(
     problem: Stage3Problem,
     source: Plan,
     source_phases: tuple[Stage3Phase, ...],
-) -> Stage3Result:
+) -> tuple[Stage3Result, FeasibilityReport]:
     """``source`` (its states retargeted by `retarget_states`, its torques as they are)
-    as a Stage-3 result of ``problem``, with a "warm_start" pass of its time."""
+    as a Stage-3 result of ``problem``, with a "warm_start" pass, and its independent
+    check, whose contact wrenches are the result's forces (crocoddyl's knot models would
+    give the same wrenches at 4.5 s a plan, most of a retargeting)."""
     ts = problem.knot_times(cfg.dt)
     xs = retarget_states(
         ctx, source_phases, problem.phases, ts, np.c_[source.q, source.v], problem.x0
     )
     us = np.asarray(source.tau, dtype=float)
+    report = check_plan(ctx, problem, ts, xs, us, gains=cfg.contact_gains, dt=cfg.dt)
     frames = sorted({c.frame for p in problem.phases for c in p.contacts})
-    return Stage3Result(
+    zero = np.zeros((len(us), 6))
+    guess = Stage3Result(
         t=ts,
         xs=xs,
         us=us,
-        forces=knot_forces(ctx, cfg, problem, ts, list(xs), list(us), frames),
+        forces={f: report.forces.get(f, zero) for f in frames},
         phase_index=np.array([problem.phase_at(t) for t in ts]),
         passes={"warm_start": PassStats()},
     )
+    return guess, report
 
 
 def solve_warm(
-    ctx: RobotContext, problem: Stage3Problem, cfg: Stage3Config, guess: Stage3Result
+    ctx: RobotContext,
+    problem: Stage3Problem,
+    cfg: Stage3Config,
+    guess: Stage3Result,
+    report: FeasibilityReport,
 ) -> tuple[Stage3Result, FeasibilityReport]:
-    """Finish the retargeted plan ``guess``: its gap closure, the polish when the check
-    still rejects it by a little (`polish.wants_polish`; at most `WARM_POLISH_ITERS`
-    iterations each), the closure again. Returns the plan and its independent check."""
+    """Finish the retargeted plan ``guess`` (its independent check ``report``): its gap
+    closure, the polish when the check still rejects it by a little (`polish.wants_polish`;
+    at most `WARM_POLISH_ITERS` iterations each), the closure again. Returns the plan and
+    its independent check."""
     cfg = dataclasses.replace(cfg, polish_iters=min(cfg.polish_iters, WARM_POLISH_ITERS))
-    report = check_result(ctx, problem, guess, cfg)
     result, report = close_plan(ctx, problem, cfg, guess, report)
     if wants_polish(report, cfg):
         result, report = polish_plan(ctx, problem, cfg, result, report)

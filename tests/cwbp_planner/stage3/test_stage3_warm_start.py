@@ -181,7 +181,7 @@ def test_an_infeasible_warm_start_is_planned_from_scratch_too(setting, monkeypat
         result, report = _attempt(defect, *names)
         return dataclasses.replace(guess, passes=result.passes), report
 
-    def fake_warm(ctx, problem, cfg, guess):
+    def fake_warm(ctx, problem, cfg, guess, report):
         calls.append("warm")
         fake_warm.guess = guess
         return attempt(guess, 5e-2, "warm_start", "polish")
@@ -197,3 +197,29 @@ def test_an_infeasible_warm_start_is_planned_from_scratch_too(setting, monkeypat
     iters = r.plan.solver_iterations
     assert "stage3_warm_start" in iters and "stage3_warm_polish" in iters
     assert "stage3_pass1" in iters  # the scratch attempt ran and is recorded
+
+
+def test_the_guess_forces_are_crocoddyls_contact_forces(setting):
+    """The retargeted guess takes its contact wrenches from the independent check's
+    constrained dynamics: they agree with crocoddyl's contact models on every knot."""
+    from cwbp_planner.pipeline.baselines import build_guide
+    from cwbp_planner.pipeline.config import pipeline_config
+    from cwbp_planner.pipeline.plan import stage3_setup
+    from cwbp_planner.stage3.csqp import knot_forces
+    from cwbp_planner.stage3.warm_start import warm_start_result
+
+    tb, seq, plans, _ = setting
+    by_id = {p.job_id: p for p in plans}
+    src, target = by_id["c61119c10eb2bcb1"], by_id["68970a8fa225f4a9"]
+    cfg = pipeline_config("full", tb.name)
+    xy = target.initial_base_xy
+    ctx, _, problem = stage3_setup(tb, seq, xy, cfg, build_guide(tb, seq, xy, cfg))
+    _, src_phases, _ = stage3_inputs(tb, seq, src.initial_base_xy)
+    guess, report = warm_start_result(ctx, cfg.stage3, problem, src, src_phases)
+    assert not report.feasible and report.dynamics_defect > 1e-3  # the closure's work
+    want = knot_forces(
+        ctx, cfg.stage3, problem, guess.t, list(guess.xs), list(guess.us), sorted(guess.forces)
+    )
+    assert sorted(want) == sorted(guess.forces)
+    for f, w in want.items():
+        np.testing.assert_allclose(guess.forces[f], w, atol=1e-6 * np.abs(w).max(), err_msg=f)
