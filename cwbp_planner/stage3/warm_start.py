@@ -15,8 +15,6 @@ without its two passes. A warm start that ends infeasible is planned from scratc
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pinocchio as pin
 
@@ -39,11 +37,6 @@ BASE_TRANSLATION_WEIGHT = 0.1
 RETARGET_STEPS = 2
 #: Joint positions are kept this far inside their limits [rad] after the step.
 LIMIT_INSET = 1e-4
-#: CSQP iterations per polish of a warm-started plan (from scratch: ``polish_iters``,
-#: 100). Of the 50 `cwbp-g1-v12` jobs, every warm polish that ended feasible took at most
-#: 40; those that ran on (87-97 iterations, 240-500 s) ended infeasible, and the plan is
-#: then planned from scratch anyway (`pipeline.plan`).
-WARM_POLISH_ITERS = 50
 
 
 def frame_shifts(
@@ -192,10 +185,8 @@ def solve_warm(
     report: FeasibilityReport,
 ) -> tuple[Stage3Result, FeasibilityReport]:
     """Finish the retargeted plan ``guess`` (its independent check ``report``): its gap
-    closure, the polish when the check still rejects it by a little (`polish.wants_polish`;
-    at most `WARM_POLISH_ITERS` iterations each), the closure again. Returns the plan and
-    its independent check."""
-    cfg = dataclasses.replace(cfg, polish_iters=min(cfg.polish_iters, WARM_POLISH_ITERS))
+    closure, the polish when the check still rejects it by a little (`polish.wants_polish`),
+    the closure again. Returns the plan and its independent check."""
     result, report = close_plan(ctx, problem, cfg, guess, report)
     if wants_polish(report, cfg):
         result, report = polish_plan(ctx, problem, cfg, result, report)
