@@ -38,7 +38,7 @@ __all__ = [
 
 #: The shipped default dataset every id resolves when ``dataset=`` is not given
 #: (an id of ``registry/datasets.toml``; it holds plans of the paper's testbeds only).
-DEFAULT_DATASET = "cwbp-g1-v11"
+DEFAULT_DATASET = "cwbp-g1-v12"
 ENTRY_POINT = "cwbp_gym.envs.g1_confined_track:G1ConfinedTrackEnv"
 #: The batched env behind ``gymnasium.make_vec(id, num_envs=N,
 #: vectorization_mode="vector_entry_point", device=...)`` (`cwbp_gym.vec`).
