@@ -1,0 +1,39 @@
+"""Plan one stored job again from its job spec (the same planner configuration, spawn and
+warm start) and print its verdict, stage times [s] and iterations beside the stored
+plan's: what a profile of one job runs.
+
+    .venv/bin/python benchmarks/rerun_job.py DATASET JOB_ID
+    py-spy record --native -r 20 --format raw -o prof.txt -- \\
+        .venv/bin/python benchmarks/rerun_job.py DATASET JOB_ID
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from cwbp_gym.dataset import iter_plans
+from cwbp_planner.build.jobs import JobSpec
+from cwbp_planner.pipeline.job import run_job
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("dataset", help="registry name or path of the dataset holding the job")
+    ap.add_argument("job_id", help="the job's id (16 hex digits)")
+    a = ap.parse_args()
+    stored = next(iter_plans(a.dataset, [a.job_id]))
+    t0 = time.perf_counter()
+    plan = run_job(JobSpec.from_json(stored.job_spec))
+    wall = time.perf_counter() - t0
+    print("| | verdict | stage times [s] | iterations |")
+    print("|---|---|---|---|")
+    for name, p, extra in (("stored", stored, ""), ("now", plan, f" (wall {wall:.0f} s)")):
+        times = ", ".join(f"{k} {v:.1f}" for k, v in p.solve_times.items())
+        iters = ", ".join(f"{k} {v}" for k, v in p.solver_iterations.items())
+        verdict = "feasible" if p.feasibility.feasible else p.feasibility.reason
+        print(f"| {name} | {verdict} | {times}{extra} | {iters} |")
+
+
+if __name__ == "__main__":
+    main()
