@@ -263,3 +263,31 @@ def test_set_names_a_bad_setting(tmp_path: Path, capsys, item: str, why: str) ->
     assert rc != 0
     assert why in capsys.readouterr().err
     assert not (tmp_path / "x-v1.h5").exists()
+
+
+def test_build_dataset_warm_start_names_each_jobs_closest_source(tmp_path: Path, capsys) -> None:
+    """``--warm-start`` gives every job spec the closest plan of its sequence at another
+    spawn (the plug-in decides what to do with it); the ids are new jobs."""
+    import numpy as np
+
+    from cwbp_planner.build.jobs import split_warm_start
+
+    src = build(tmp_path, "src", 6)
+    warm = build(tmp_path, "warm", 2, "--sample-seed", "1", "--warm-start", str(src))
+    sources = {p.job_id: p for p in load_dataset(src, feasible=None).plans}
+    plans = load_dataset(warm, feasible=None).plans
+    assert plans and not set(sources) & {p.job_id for p in plans}
+    for p in plans:
+        dataset, job_id = split_warm_start(json.loads(p.job_spec)["warm_start"])
+        assert Path(dataset) == src.resolve()
+        pool = [
+            q
+            for q in sources.values()
+            if (q.sequence, q.knee_style) == (p.sequence, p.knee_style) and q.feasibility.feasible
+        ]
+        dist = {q.job_id: np.linalg.norm(q.initial_base_xy - p.initial_base_xy) for q in pool}
+        assert dist[job_id] == min(dist.values()) and dist[job_id] > 1e-3
+    with pytest.raises(AssertionError):  # build() asserts the exit status 0
+        build(tmp_path, "bad", 1, "--warm-start", str(tmp_path / "no-such.h5"))
+    assert "no-such.h5: no such dataset file" in capsys.readouterr().err
+    assert not (tmp_path / "bad.h5").exists()
