@@ -100,8 +100,8 @@ def _build_dataset_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         metavar="DATASET",
         help="start each job's Stage 3 from the closest feasible plan of its sequence in "
-        "DATASET (a registry name or a path) at another spawn, retargeted to its own, in "
-        "place of the two passes (the job spec records it)",
+        "DATASET at another spawn, retargeted to its own, in place of the two passes (the "
+        "job spec records it); DATASET is a registry name or a path every worker can read",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
