@@ -103,6 +103,12 @@ def _build_dataset_arguments(p: argparse.ArgumentParser) -> None:
         "DATASET at another spawn, retargeted to its own, in place of the two passes (the "
         "job spec records it); DATASET is a registry name or a path every worker can read",
     )
+    p.add_argument(
+        "--warm-only",
+        action="store_true",
+        help="with --warm-start: store what the warm start ends with, without planning a "
+        "job it leaves infeasible from scratch as well (the warm start alone, in its time)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -186,8 +192,10 @@ def _build_dataset(a: argparse.Namespace) -> int:
         knee_mode=a.knee_mode,
         testbed_configs=configs,
     )
+    if a.warm_only and not a.warm_start:
+        raise CwbpError("--warm-only needs --warm-start DATASET")
     if a.warm_start:
-        specs = assign_warm_starts(specs, a.warm_start)
+        specs = assign_warm_starts(specs, a.warm_start, warm_only=a.warm_only)
     name, note = (a.name, None) if a.name else dataset_name_for(a.out)
     if note:
         print(f"note: {note}")

@@ -102,12 +102,24 @@ class JobSpec:
     #: a plan of it), or "" to plan from scratch. Left out of the JSON when "", so a
     #: job from scratch keeps the id it had before the field existed.
     warm_start: str = ""
+    #: Plan only from ``warm_start``: a plan it leaves infeasible is stored as it is, not
+    #: planned from scratch as well (what the warm start alone achieves, in its time).
+    #: Left out of the JSON when False, like ``warm_start``.
+    warm_only: bool = False
+
+    def __post_init__(self) -> None:
+        if self.warm_only and not self.warm_start:
+            raise CwbpError(
+                f"job {self.testbed}/{self.sequence} trial {self.trial}: warm_only "
+                "without a warm_start"
+            )
 
     def to_json(self) -> str:
         """Canonical JSON: sorted keys, no whitespace; floats round-trip exactly."""
         d = dataclasses.asdict(self)
-        if not self.warm_start:
-            del d["warm_start"]
+        for key in ("warm_start", "warm_only"):
+            if not d[key]:
+                del d[key]
         d["initial_base_xy"] = list(self.initial_base_xy)
         d["planner_config"] = json.loads(self.planner_config)
         return json.dumps(d, sort_keys=True, separators=(",", ":"))
@@ -298,10 +310,13 @@ def split_warm_start(ref: str) -> tuple[str, str]:
     return dataset, job_id
 
 
-def assign_warm_starts(specs: Sequence[JobSpec], dataset: str | os.PathLike[str]) -> list[JobSpec]:
+def assign_warm_starts(
+    specs: Sequence[JobSpec], dataset: str | os.PathLike[str], *, warm_only: bool = False
+) -> list[JobSpec]:
     """``specs``, each to start from the closest (initial base x, y) feasible plan of
     ``dataset`` of its testbed, sequence and knee style at another spawn (more than 1 mm
-    away: a plan is never its own start). `CwbpError` naming the job when there is none."""
+    away: a plan is never its own start), with `JobSpec.warm_only` set to ``warm_only``.
+    `CwbpError` naming the job when there is none."""
     plans = load_dataset(dataset).plans
     out = []
     for spec in specs:
@@ -321,7 +336,8 @@ def assign_warm_starts(specs: Sequence[JobSpec], dataset: str | os.PathLike[str]
                 f"for job {spec.job_id}"
             )
         src = min(pool, key=lambda p: float(np.linalg.norm(p.initial_base_xy - xy)))
-        out.append(dataclasses.replace(spec, warm_start=warm_start_ref(dataset, src.job_id)))
+        ref = warm_start_ref(dataset, src.job_id)
+        out.append(dataclasses.replace(spec, warm_start=ref, warm_only=warm_only))
     return out
 
 

@@ -34,7 +34,8 @@ def run_job(spec: JobSpec) -> Plan:
     """Plan one job spec with the whole configuration it carries (an unknown key in it is
     a `CwbpError`). A job whose guides fail (no trajectory to store) raises
     `PlanInfeasible` with the planner's reason, which the build records as the job's
-    failure. A spec with a ``warm_start`` starts Stage 3 from that plan (`plan`)."""
+    failure. A spec with a ``warm_start`` starts Stage 3 from that plan (`plan`), planned
+    from scratch as well when it ends infeasible unless the spec is ``warm_only``."""
     cfg = PipelineConfig.from_dict(json.loads(spec.planner_config))
     source = None
     if spec.warm_start:
@@ -48,6 +49,7 @@ def run_job(spec: JobSpec) -> Plan:
         cfg,
         spec=spec,
         warm_start=source,
+        warm_fallback=not spec.warm_only,
     )
     if result.report is None:
         raise PlanInfeasible(result.plan.feasibility.reason)

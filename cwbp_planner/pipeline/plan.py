@@ -66,6 +66,7 @@ def plan(
     *,
     spec: JobSpec | None = None,
     warm_start: Plan | None = None,
+    warm_fallback: bool = True,
 ) -> PipelineResult:
     """Plan ``sequence`` on ``testbed`` from ``initial_base_xy`` [m] (Stages 1-3, the
     polish and the gap closure) with ``config``: a configuration, or a Table I name
@@ -73,7 +74,8 @@ def plan(
     it runs for (default: `job_spec` of the arguments), which gives the plan its id and
     provenance. ``warm_start``: a plan of the same sequence from another spawn; Stage 3
     then starts from it, retargeted to this spawn (`stage3.warm_start`), in place of its
-    two passes.
+    two passes; a plan it leaves infeasible is planned from scratch as well and the closer
+    to feasible of the two kept, unless ``warm_fallback`` is False.
 
     Never raises for an infeasible plan: the `Plan` carries the verdict and its reason."""
     tb = load_testbed(testbed) if isinstance(testbed, str) else testbed
@@ -106,7 +108,7 @@ def plan(
         _, source_phases, _ = stage3_inputs(tb, seq, warm_start.initial_base_xy)
         guess, report = warm_start_result(ctx, s3, problem, warm_start, source_phases)
         result, report = solve_warm(ctx, problem, s3, guess, report)
-        if not report.feasible:
+        if warm_fallback and not report.feasible:
             # The warm start only saves time: a plan it leaves infeasible is planned from
             # scratch as well, and the closer to feasible of the two is kept.
             result, report = keep_closer(

@@ -291,3 +291,14 @@ def test_build_dataset_warm_start_names_each_jobs_closest_source(tmp_path: Path,
         build(tmp_path, "bad", 1, "--warm-start", str(tmp_path / "no-such.h5"))
     assert "no-such.h5: no such dataset file" in capsys.readouterr().err
     assert not (tmp_path / "bad.h5").exists()
+    # --warm-only: the same sources, recorded in specs that are other jobs.
+    only = build(tmp_path, "only", 2, "--sample-seed", "1", "--warm-start", str(src), "--warm-only")
+    only_plans = load_dataset(only, feasible=None).plans
+    assert {p.job_id for p in only_plans}.isdisjoint(p.job_id for p in plans)
+    for p in only_plans:
+        spec = json.loads(p.job_spec)
+        assert spec["warm_only"] is True and split_warm_start(spec["warm_start"])[0]
+    with pytest.raises(AssertionError):
+        build(tmp_path, "bad", 1, "--warm-only")
+    assert "--warm-only needs --warm-start" in capsys.readouterr().err
+    assert not (tmp_path / "bad.h5").exists()

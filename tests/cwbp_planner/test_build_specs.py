@@ -117,6 +117,14 @@ def test_warm_start_is_part_of_the_id_only_when_set() -> None:
         split_warm_start("cwbp-g1-v11")
     with pytest.raises(CwbpError, match="names no dataset"):
         split_warm_start("#0123abcd")
+    # warm_only is another job than the warm start with its fallback, and needs a source.
+    assert "warm_only" not in json.loads(warm.to_json())
+    only = dataclasses.replace(warm, warm_only=True)
+    assert json.loads(only.to_json())["warm_only"] is True
+    assert only.job_id not in (warm.job_id, spec.job_id)
+    assert JobSpec.from_json(only.to_json()) == only
+    with pytest.raises(CwbpError, match="warm_only without a warm_start"):
+        dataclasses.replace(spec, warm_only=True)
 
 
 def test_warm_starts_take_the_closest_plan_at_another_spawn(tmp_path: Path) -> None:

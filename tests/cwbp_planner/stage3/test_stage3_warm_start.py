@@ -197,6 +197,11 @@ def test_an_infeasible_warm_start_is_planned_from_scratch_too(setting, monkeypat
     iters = r.plan.solver_iterations
     assert "stage3_warm_start" in iters and "stage3_warm_polish" in iters
     assert "stage3_pass1" in iters  # the scratch attempt ran and is recorded
+    # Without the fallback the warm attempt's plan is the plan, infeasible as it is.
+    calls.clear()
+    r = plan_module.plan(tb, seq, target.initial_base_xy, warm_start=src, warm_fallback=False)
+    assert calls == ["warm"] and not r.plan.feasibility.feasible
+    assert "stage3_pass1" not in r.plan.solver_iterations
 
 
 def test_the_guess_forces_are_crocoddyls_contact_forces(setting):
