@@ -2,8 +2,8 @@
 
 1. render the testbed with the sequence's contact targets;
 2. plan ``obstructed_left_step`` (seeded spawn) with ``cwbp-planner build-dataset``
-   into a one-plan dataset: Stages 1-2, then Stage 3 from the closest plan of the shipped
-   dataset at another spawn, retargeted (``--warm-start``; ``--from-scratch``: both
+   into a one-plan dataset: Stages 1-2, then Stage 3 from the closest plans of the shipped
+   dataset at other spawns, retargeted (``--warm-start``; ``--from-scratch``: both
    passes, as Table I), and draw its kinematic guide;
 3. show the plan itself: ``plan.mp4``, the planned motion played kinematically (no
    physics) with its contacts and forces, and ``plan.png``, a poster of its phases;
@@ -61,7 +61,7 @@ def render_testbed_step(out: Path, artefacts: Artefacts) -> None:
 
 def plan_step(out: Path, artefacts: Artefacts, warm_start: str | None) -> Dataset | None:
     """Plan the sequence with ``cwbp-planner build-dataset`` into a one-plan dataset, its
-    Stage 3 from the closest plan of dataset ``warm_start`` at another spawn (None: from
+    Stage 3 from the closest plans of dataset ``warm_start`` at other spawns (None: from
     scratch); the dataset with every plan (feasible or not), None when no plan was
     produced."""
     from cwbp_gym.dataset import load_dataset

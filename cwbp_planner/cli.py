@@ -104,6 +104,15 @@ def _build_dataset_arguments(p: argparse.ArgumentParser) -> None:
         "job spec records it); DATASET is a registry name or a path every worker can read",
     )
     p.add_argument(
+        "--warm-candidates",
+        type=int,
+        default=None,
+        metavar="N",
+        help="with --warm-start: retarget the N closest plans (default "
+        "cwbp_planner.build.jobs.WARM_CANDIDATES, 3) and start from the one the check finds "
+        "closest to feasible after its gap closure",
+    )
+    p.add_argument(
         "--warm-only",
         action="store_true",
         help="with --warm-start: store what the warm start ends with, without planning a "
@@ -192,10 +201,11 @@ def _build_dataset(a: argparse.Namespace) -> int:
         knee_mode=a.knee_mode,
         testbed_configs=configs,
     )
-    if a.warm_only and not a.warm_start:
-        raise CwbpError("--warm-only needs --warm-start DATASET")
+    if (a.warm_only or a.warm_candidates is not None) and not a.warm_start:
+        raise CwbpError("--warm-only and --warm-candidates need --warm-start DATASET")
     if a.warm_start:
-        specs = assign_warm_starts(specs, a.warm_start, warm_only=a.warm_only)
+        more = {} if a.warm_candidates is None else {"candidates": a.warm_candidates}
+        specs = assign_warm_starts(specs, a.warm_start, warm_only=a.warm_only, **more)
     name, note = (a.name, None) if a.name else dataset_name_for(a.out)
     if note:
         print(f"note: {note}")

@@ -291,32 +291,49 @@ def expand_jobs(
     return specs
 
 
-def warm_start_ref(dataset: str | os.PathLike[str], job_id: str) -> str:
-    """The `JobSpec.warm_start` of plan ``job_id`` of ``dataset`` (a registry name, or a
-    path, which is made absolute so that any worker finds it)."""
+def warm_start_ref(dataset: str | os.PathLike[str], job_ids: str | Sequence[str]) -> str:
+    """The `JobSpec.warm_start` of plan ``job_ids`` of ``dataset`` (one id, or several,
+    closest first: ``DATASET#ID1,ID2``; a registry name, or a path, which is made absolute
+    so that any worker finds it)."""
     text = os.fspath(dataset)
     if Path(text).is_file():
         text = str(Path(text).resolve())
-    return f"{text}#{job_id}"
+    ids = [job_ids] if isinstance(job_ids, str) else list(job_ids)
+    return f"{text}#{','.join(ids)}"
 
 
-def split_warm_start(ref: str) -> tuple[str, str]:
-    """``(dataset, job_id)`` of a `JobSpec.warm_start`; `CwbpError` if it is not one."""
-    dataset, sep, job_id = ref.rpartition("#")
-    if not sep or not job_id:
-        raise CwbpError(f"warm start {ref!r}: expected DATASET#JOB_ID")
+def split_warm_start(ref: str) -> tuple[str, tuple[str, ...]]:
+    """``(dataset, job_ids)`` of a `JobSpec.warm_start`; `CwbpError` if it is not one."""
+    dataset, sep, tail = ref.rpartition("#")
+    ids = tuple(tail.split(",")) if tail else ()
+    if not sep or not ids or not all(ids):
+        raise CwbpError(f"warm start {ref!r}: expected DATASET#JOB_ID[,JOB_ID...]")
     if not dataset:
-        raise CwbpError(f"warm start {ref!r} names no dataset to load plan {job_id} from")
-    return dataset, job_id
+        raise CwbpError(f"warm start {ref!r} names no dataset to load plans {tail} from")
+    return dataset, ids
+
+
+#: Source plans a warm-started job retargets and closes before it keeps the closest to
+#: feasible (`stage3.warm_start.closest_start`, ~3 s each). On the v12 leave-one-out's
+#: failures the second-closest source made 2 of 3 failed stairs jobs feasible in 70 s
+#: (`docs/benchmark/warm_start.md`); the closest plan is not always the best start.
+WARM_CANDIDATES = 3
 
 
 def assign_warm_starts(
-    specs: Sequence[JobSpec], dataset: str | os.PathLike[str], *, warm_only: bool = False
+    specs: Sequence[JobSpec],
+    dataset: str | os.PathLike[str],
+    *,
+    warm_only: bool = False,
+    candidates: int = WARM_CANDIDATES,
 ) -> list[JobSpec]:
-    """``specs``, each to start from the closest (initial base x, y) feasible plan of
-    ``dataset`` of its testbed, sequence and knee style at another spawn (more than 1 mm
-    away: a plan is never its own start), with `JobSpec.warm_only` set to ``warm_only``.
-    `CwbpError` naming the job when there is none."""
+    """``specs``, each to start from the ``candidates`` closest (initial base x, y)
+    feasible plans of ``dataset`` of its testbed, sequence and knee style at other spawns
+    (more than 1 mm away: a plan is never its own start), closest first, with
+    `JobSpec.warm_only` set to ``warm_only``. `CwbpError` naming the job when there is
+    none."""
+    if candidates < 1:
+        raise CwbpError(f"warm start from {os.fspath(dataset)}: candidates must be >= 1")
     plans = load_dataset(dataset).plans
     out = []
     for spec in specs:
@@ -335,8 +352,8 @@ def assign_warm_starts(
                 f"{spec.testbed}/{spec.sequence} ({spec.knee_style} knees) at another spawn "
                 f"for job {spec.job_id}"
             )
-        src = min(pool, key=lambda p: float(np.linalg.norm(p.initial_base_xy - xy)))
-        ref = warm_start_ref(dataset, src.job_id)
+        pool.sort(key=lambda p: float(np.linalg.norm(p.initial_base_xy - xy)))
+        ref = warm_start_ref(dataset, [p.job_id for p in pool[:candidates]])
         out.append(dataclasses.replace(spec, warm_start=ref, warm_only=warm_only))
     return out
 

@@ -219,13 +219,18 @@ def cell(trials: list[Trial]) -> str:
 
 def markdown_table(trials: list[Trial], configs: list[str], sequences: list[str]) -> str:
     lines = ["| pipeline | " + " | ".join(sequences) + " |", "|---|" + "---|" * len(sequences)]
+    papers_shown = set()
     for c in configs:
         row = [cell([t for t in trials if t.config == c and t.sequence == s]) for s in sequences]
         lines.append(f"| {c} (here) | " + " | ".join(row) + " |")
-        # A warm-started row beside the paper's row of its configuration, from scratch.
-        ref = PAPER_TABLE1.get(c.removesuffix(WARM_SUFFIX), {})
-        paper = [ref.get(s, "0/10") for s in sequences]
-        lines.append(f"| {c} (paper) | " + " | ".join(paper) + " |")
+        # The paper planned every trial from scratch: a warm-started row gets the paper's
+        # row of its configuration, once per configuration.
+        base = c.removesuffix(WARM_SUFFIX)
+        if base not in papers_shown:
+            papers_shown.add(base)
+            ref = PAPER_TABLE1.get(base, {})
+            paper = [ref.get(s, "0/10") for s in sequences]
+            lines.append(f"| {base} (paper) | " + " | ".join(paper) + " |")
     return "\n".join(lines)
 
 

@@ -39,8 +39,9 @@ def run_job(spec: JobSpec) -> Plan:
     cfg = PipelineConfig.from_dict(json.loads(spec.planner_config))
     source = None
     if spec.warm_start:
-        dataset, job_id = split_warm_start(spec.warm_start)
-        source = next(iter_plans(dataset, [job_id]))
+        dataset, job_ids = split_warm_start(spec.warm_start)
+        by_id = {p.job_id: p for p in iter_plans(dataset, list(job_ids))}
+        source = [by_id[j] for j in job_ids]  # closest first, as the spec lists them
     result = plan(
         spec.testbed,
         spec.sequence,

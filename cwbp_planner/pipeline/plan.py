@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Sequence as SequenceOf
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,7 +27,7 @@ from cwbp_planner.stage3.polish import check_result, polish_plan, wants_polish
 from cwbp_planner.stage3.problem import EnvironmentObstacle, Stage3Phase
 from cwbp_planner.stage3.reference import schedule_reference
 from cwbp_planner.stage3.testbed import environment_obstacles, ik_collisions, stage3_phases
-from cwbp_planner.stage3.warm_start import check_source, solve_warm, warm_start_result
+from cwbp_planner.stage3.warm_start import check_source, solve_warm
 
 
 @dataclass
@@ -65,16 +66,17 @@ def plan(
     config: PipelineConfig | str = "full",
     *,
     spec: JobSpec | None = None,
-    warm_start: Plan | None = None,
+    warm_start: Plan | SequenceOf[Plan] | None = None,
     warm_fallback: bool = True,
 ) -> PipelineResult:
     """Plan ``sequence`` on ``testbed`` from ``initial_base_xy`` [m] (Stages 1-3, the
     polish and the gap closure) with ``config``: a configuration, or a Table I name
     (with the testbed's own settings, `config.TESTBED_SETTINGS`). ``spec``: the job spec
     it runs for (default: `job_spec` of the arguments), which gives the plan its id and
-    provenance. ``warm_start``: a plan of the same sequence from another spawn; Stage 3
-    then starts from it, retargeted to this spawn (`stage3.warm_start`), in place of its
-    two passes; a plan it leaves infeasible is planned from scratch as well and the closer
+    provenance. ``warm_start``: a plan of the same sequence from another spawn, or a few
+    (closest first); Stage 3 then starts from the one whose retargeted, gap-closed guess
+    the check finds closest to feasible (`stage3.warm_start`), in place of its two passes;
+    a plan it leaves infeasible is planned from scratch as well and the closer
     to feasible of the two kept, unless ``warm_fallback`` is False.
 
     Never raises for an infeasible plan: the `Plan` carries the verdict and its reason."""
@@ -84,10 +86,10 @@ def plan(
     if knee_style is not None and knee_style != seq.knee_style:
         seq = seq.with_knee_style(knee_style)
     base_xy = np.asarray(initial_base_xy, float)
-    # A plan given in memory has no dataset to name: "#JOB_ID".
-    spec = spec or job_spec(
-        tb, seq, base_xy, cfg, warm_start=f"#{warm_start.job_id}" if warm_start else ""
-    )
+    sources = (warm_start,) if isinstance(warm_start, Plan) else tuple(warm_start or ())
+    # Plans given in memory have no dataset to name: "#JOB_ID,...".
+    ref = f"#{','.join(p.job_id for p in sources)}" if sources else ""
+    spec = spec or job_spec(tb, seq, base_xy, cfg, warm_start=ref)
     times: dict[str, float] = {}
     iters: dict[str, int] = {}
     t0 = time.perf_counter()
@@ -103,11 +105,12 @@ def plan(
     s3 = cfg.stage3
     t1 = time.perf_counter()
     problem = stage3_problem(ctx, s3, q0, phases, guide, obstacles)
-    if warm_start is not None:
-        check_source(warm_start, seq.name, seq.knee_style, problem.knot_times(s3.dt))
-        _, source_phases, _ = stage3_inputs(tb, seq, warm_start.initial_base_xy)
-        guess, report = warm_start_result(ctx, s3, problem, warm_start, source_phases)
-        result, report = solve_warm(ctx, problem, s3, guess, report)
+    if sources:
+        candidates = []
+        for source in sources:
+            check_source(source, seq.name, seq.knee_style, problem.knot_times(s3.dt))
+            candidates.append((source, stage3_inputs(tb, seq, source.initial_base_xy)[1]))
+        result, report = solve_warm(ctx, problem, s3, candidates)
         if warm_fallback and not report.feasible:
             # The warm start only saves time: a plan it leaves infeasible is planned from
             # scratch as well, and the closer to feasible of the two is kept.

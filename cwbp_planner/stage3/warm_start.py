@@ -6,14 +6,17 @@ from every spawn (`testbed.stage3_phases`), and the knot grid is the same. So a 
 a spawn a few centimetres away is nearly a plan from this one. `retarget_states` moves it
 there, knot by knot, with a damped least-squares step of the posture that moves every
 held contact frame by the change of its target (a swing frame by that change interpolated
-in time between the knots that hold it); `solve_warm` then closes the result's dynamics
-gaps (`gap_closure`), polishes it (`polish`) when the independent check still rejects it
-by a little, and closes it again: the same finishing steps a plan from scratch ends with,
-without its two passes. A warm start that ends infeasible is planned from scratch too
+in time between the knots that hold it). `solve_warm` retargets each of a few nearby
+source plans so, closes their dynamics gaps (`gap_closure`), keeps the one the
+independent check finds closest to feasible, polishes it (`polish`) when the check still
+rejects it by a little, and closes it again: the same finishing steps a plan from scratch
+ends with, without its two passes. A warm start that ends infeasible is planned from scratch too
 (`pipeline.plan`), so it loses no plan the two passes find (up to their wall-clock caps).
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pinocchio as pin
@@ -23,7 +26,7 @@ from cwbp_gym.errors import CwbpError
 from cwbp_gym.robot import FOOT_FRAMES
 from cwbp_planner.stage3.config import Stage3Config
 from cwbp_planner.stage3.csqp import PassStats, Stage3Result
-from cwbp_planner.stage3.feasibility import FeasibilityReport, check_plan
+from cwbp_planner.stage3.feasibility import FeasibilityReport, check_plan, violation
 from cwbp_planner.stage3.gap_closure import close_plan
 from cwbp_planner.stage3.polish import polish_plan, wants_polish
 from cwbp_planner.stage3.problem import RobotContext, Stage3Phase, Stage3Problem, phase_index
@@ -177,17 +180,47 @@ def warm_start_result(
     return guess, report
 
 
+def closest_start(
+    ctx: RobotContext,
+    cfg: Stage3Config,
+    problem: Stage3Problem,
+    candidates: list[tuple[Plan, tuple[Stage3Phase, ...]]],
+) -> tuple[Stage3Result, FeasibilityReport, int]:
+    """Of the source plans ``candidates`` (each with its contact phases), the one whose
+    retargeted guess (`warm_start_result`) the independent check finds closest to
+    feasible (`feasibility.violation`) after its gap closure (`gap_closure.close_plan`),
+    the first on a tie, and none tried after one the check accepts: the closed guess, its
+    check and its index. Each other candidate tried leaves a rejected pass
+    "warm_candidate{index}". The closure, not the guess, decides:
+    the guesses' defects differ by 2x where the closed plans' violations differ by 100x,
+    and a closed guess the check accepts needs no polish (`docs/benchmark/warm_start.md`)."""
+    if not candidates:
+        raise CwbpError("warm start: no source plan to start from")
+    best, tried = None, 0
+    for i, (source, phases) in enumerate(candidates):
+        guess, report = warm_start_result(ctx, cfg, problem, source, phases)
+        closed, report = close_plan(ctx, problem, cfg, guess, report)
+        tried += 1
+        if best is None or violation(report) < violation(best[1]):
+            best = (closed, report, i)
+        if report.feasible:
+            break
+    closed, report, kept = best
+    others = {f"warm_candidate{i}": PassStats(rejected=True) for i in range(tried) if i != kept}
+    return dataclasses.replace(closed, passes={**closed.passes, **others}), report, kept
+
+
 def solve_warm(
     ctx: RobotContext,
     problem: Stage3Problem,
     cfg: Stage3Config,
-    guess: Stage3Result,
-    report: FeasibilityReport,
+    candidates: list[tuple[Plan, tuple[Stage3Phase, ...]]],
 ) -> tuple[Stage3Result, FeasibilityReport]:
-    """Finish the retargeted plan ``guess`` (its independent check ``report``): its gap
-    closure, the polish when the check still rejects it by a little (`polish.wants_polish`),
-    the closure again. Returns the plan and its independent check."""
-    result, report = close_plan(ctx, problem, cfg, guess, report)
+    """Stage 3 from the source plans ``candidates`` (each with its contact phases): the
+    closest to feasible of their closed guesses (`closest_start`), the polish when the
+    check still rejects it by a little (`polish.wants_polish`), the gap closure again.
+    Returns the plan and its independent check."""
+    result, report, _ = closest_start(ctx, cfg, problem, candidates)
     if wants_polish(report, cfg):
         result, report = polish_plan(ctx, problem, cfg, result, report)
         result, report = close_plan(ctx, problem, cfg, result, report)

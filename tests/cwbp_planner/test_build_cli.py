@@ -278,7 +278,7 @@ def test_build_dataset_warm_start_names_each_jobs_closest_source(tmp_path: Path,
     plans = load_dataset(warm, feasible=None).plans
     assert plans and not set(sources) & {p.job_id for p in plans}
     for p in plans:
-        dataset, job_id = split_warm_start(json.loads(p.job_spec)["warm_start"])
+        dataset, job_ids = split_warm_start(json.loads(p.job_spec)["warm_start"])
         assert Path(dataset) == src.resolve()
         pool = [
             q
@@ -286,7 +286,8 @@ def test_build_dataset_warm_start_names_each_jobs_closest_source(tmp_path: Path,
             if (q.sequence, q.knee_style) == (p.sequence, p.knee_style) and q.feasibility.feasible
         ]
         dist = {q.job_id: np.linalg.norm(q.initial_base_xy - p.initial_base_xy) for q in pool}
-        assert dist[job_id] == min(dist.values()) and dist[job_id] > 1e-3
+        want = sorted((d, j) for j, d in dist.items() if d > 1e-3)[:3]
+        assert job_ids == tuple(j for _, j in want)  # the three closest, closest first
     with pytest.raises(AssertionError):  # build() asserts the exit status 0
         build(tmp_path, "bad", 1, "--warm-start", str(tmp_path / "no-such.h5"))
     assert "no-such.h5: no such dataset file" in capsys.readouterr().err
@@ -298,7 +299,12 @@ def test_build_dataset_warm_start_names_each_jobs_closest_source(tmp_path: Path,
     for p in only_plans:
         spec = json.loads(p.job_spec)
         assert spec["warm_only"] is True and split_warm_start(spec["warm_start"])[0]
-    with pytest.raises(AssertionError):
-        build(tmp_path, "bad", 1, "--warm-only")
-    assert "--warm-only needs --warm-start" in capsys.readouterr().err
+    one = build(tmp_path, "one", 2, "--sample-seed", "1", "--warm-start", str(src),
+                "--warm-candidates", "1")  # fmt: skip
+    for p in load_dataset(one, feasible=None).plans:
+        assert len(split_warm_start(json.loads(p.job_spec)["warm_start"])[1]) == 1
+    for flag in (["--warm-only"], ["--warm-candidates", "2"]):
+        with pytest.raises(AssertionError):
+            build(tmp_path, "bad", 1, *flag)
+        assert "need --warm-start" in capsys.readouterr().err
     assert not (tmp_path / "bad.h5").exists()

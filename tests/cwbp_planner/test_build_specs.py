@@ -112,9 +112,13 @@ def test_warm_start_is_part_of_the_id_only_when_set() -> None:
     assert warm.job_id != spec.job_id
     assert JobSpec.from_json(warm.to_json()) == warm
     assert JobSpec.from_json(spec.to_json()) == spec
-    assert split_warm_start(warm.warm_start) == ("cwbp-g1-v11", "0123abcd")
-    with pytest.raises(CwbpError, match="DATASET#JOB_ID"):
-        split_warm_start("cwbp-g1-v11")
+    assert split_warm_start(warm.warm_start) == ("cwbp-g1-v11", ("0123abcd",))
+    several = warm_start_ref("cwbp-g1-v11", ["0123abcd", "4567ef01"])
+    assert split_warm_start(several) == ("cwbp-g1-v11", ("0123abcd", "4567ef01"))
+    assert dataclasses.replace(spec, warm_start=several).job_id != warm.job_id
+    for bad in ("cwbp-g1-v11", "cwbp-g1-v11#", "cwbp-g1-v11#0123abcd,"):
+        with pytest.raises(CwbpError, match="DATASET#JOB_ID"):
+            split_warm_start(bad)
     with pytest.raises(CwbpError, match="names no dataset"):
         split_warm_start("#0123abcd")
     # warm_only is another job than the warm start with its fallback, and needs a source.
@@ -140,11 +144,17 @@ def test_warm_starts_take_the_closest_plan_at_another_spawn(tmp_path: Path) -> N
     plans = load_dataset("cwbp-g1-v11", sequence="hole_step_over").plans
     mine = plans[0]
     spec = JobSpec.from_json(mine.job_spec)
-    (got,) = assign_warm_starts([spec], "cwbp-g1-v11")
-    dataset, job_id = split_warm_start(got.warm_start)
+    (got,) = assign_warm_starts([spec], "cwbp-g1-v11", candidates=1)
+    dataset, (job_id,) = split_warm_start(got.warm_start)
     assert dataset == "cwbp-g1-v11" and job_id != mine.job_id
     dist = {p.job_id: np.linalg.norm(p.initial_base_xy - mine.initial_base_xy) for p in plans}
-    assert dist[job_id] == min(d for j, d in dist.items() if j != mine.job_id)
+    others = sorted((d, j) for j, d in dist.items() if j != mine.job_id)
+    assert job_id == others[0][1]
+    # The default: the three closest, closest first.
+    (got,) = assign_warm_starts([spec], "cwbp-g1-v11")
+    assert split_warm_start(got.warm_start)[1] == tuple(j for _, j in others[:3])
+    with pytest.raises(CwbpError, match="candidates must be >= 1"):
+        assign_warm_starts([spec], "cwbp-g1-v11", candidates=0)
     other = dataclasses.replace(spec, knee_style="no-such-style")
     with pytest.raises(CwbpError, match=r"no feasible dynamic plan.*no-such-style"):
         assign_warm_starts([other], "cwbp-g1-v11")

@@ -228,7 +228,8 @@ def test_warm_started_trials_are_their_own_row_beside_the_papers_from_scratch(tm
     assert lines.index("| full (here) | 1/1 (200) |") < lines.index(
         "| full+warm (here) | 1/1 (30) |"
     )
-    assert f"| full+warm (paper) | {paper} |" in lines
+    assert lines.count(f"| full (paper) | {paper} |") == 1  # the paper planned from scratch
+    assert not any(line.startswith("| full+warm (paper)") for line in lines)
     assert "| full+warm | 1/1 | 1 | 30 | 30 | 30 |" in lines
 
 

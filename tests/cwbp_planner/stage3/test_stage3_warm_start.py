@@ -181,10 +181,13 @@ def test_an_infeasible_warm_start_is_planned_from_scratch_too(setting, monkeypat
         result, report = _attempt(defect, *names)
         return dataclasses.replace(guess, passes=result.passes), report
 
-    def fake_warm(ctx, problem, cfg, guess, report):
+    def fake_warm(ctx, problem, cfg, candidates):
+        from cwbp_planner.stage3.warm_start import warm_start_result
+
         calls.append("warm")
-        fake_warm.guess = guess
-        return attempt(guess, 5e-2, "warm_start", "polish")
+        assert [c[0].job_id for c in candidates] == [src.job_id]
+        fake_warm.guess, _ = warm_start_result(ctx, cfg, problem, *candidates[0])
+        return attempt(fake_warm.guess, 5e-2, "warm_start", "polish")
 
     def fake_scratch(ctx, problem, cfg):
         calls.append("scratch")
@@ -228,3 +231,31 @@ def test_the_guess_forces_are_crocoddyls_contact_forces(setting):
     assert sorted(want) == sorted(guess.forces)
     for f, w in want.items():
         np.testing.assert_allclose(guess.forces[f], w, atol=1e-6 * np.abs(w).max(), err_msg=f)
+
+
+def test_the_start_is_the_candidate_closest_to_feasible_after_its_closure(setting):
+    """Of two sources, the far one listed first, the closed guess of the near one (6 mm
+    away, which the closure alone makes feasible) is kept; the other is a rejected
+    "warm_candidate0". A feasible closed guess ends the search: a third is never tried."""
+    from cwbp_planner.pipeline.baselines import build_guide
+    from cwbp_planner.pipeline.config import pipeline_config
+    from cwbp_planner.pipeline.plan import stage3_setup
+    from cwbp_planner.stage3.feasibility import check_result
+    from cwbp_planner.stage3.warm_start import closest_start
+
+    tb, seq, plans, _ = setting
+    by_id = {p.job_id: p for p in plans}
+    near, target = by_id["c61119c10eb2bcb1"], by_id["68970a8fa225f4a9"]
+    far = max(plans, key=lambda p: np.linalg.norm(p.initial_base_xy - target.initial_base_xy))
+    cfg = pipeline_config("full", tb.name)
+    xy = target.initial_base_xy
+    ctx, _, problem = stage3_setup(tb, seq, xy, cfg, build_guide(tb, seq, xy, cfg))
+    cands = [(p, stage3_inputs(tb, seq, p.initial_base_xy)[1]) for p in (far, near, far)]
+    result, report, kept = closest_start(ctx, cfg.stage3, problem, cands)
+    assert kept == 1 and report.feasible, report.reason
+    assert result.passes["warm_candidate0"].rejected and "warm_candidate2" not in result.passes
+    assert not result.passes["warm_start"].rejected
+    again = check_result(ctx, problem, result, cfg.stage3)  # the report is the plan's own
+    assert again.feasible and again.dynamics_defect == pytest.approx(report.dynamics_defect)
+    with pytest.raises(CwbpError, match="no source plan"):
+        closest_start(ctx, cfg.stage3, problem, [])
