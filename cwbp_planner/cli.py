@@ -108,9 +108,9 @@ def _build_dataset_arguments(p: argparse.ArgumentParser) -> None:
         type=int,
         default=None,
         metavar="N",
-        help="with --warm-start: retarget the N closest plans (default "
-        "cwbp_planner.build.jobs.WARM_CANDIDATES, 3) and start from the one the check finds "
-        "closest to feasible after its gap closure",
+        help="with --warm-start: the N closest plans (default "
+        "cwbp_planner.build.jobs.WARM_CANDIDATES, 2), tried closest first until one ends "
+        "feasible",
     )
     p.add_argument(
         "--warm-only",

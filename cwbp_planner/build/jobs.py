@@ -313,11 +313,12 @@ def split_warm_start(ref: str) -> tuple[str, tuple[str, ...]]:
     return dataset, ids
 
 
-#: Source plans a warm-started job retargets and closes before it keeps the closest to
-#: feasible (`stage3.warm_start.closest_start`, ~3 s each). On the v12 leave-one-out's
-#: failures the second-closest source made 2 of 3 failed stairs jobs feasible in 70 s
-#: (`docs/benchmark/warm_start.md`); the closest plan is not always the best start.
-WARM_CANDIDATES = 3
+#: Source plans a warm-started job may start from, tried closest first until one ends
+#: feasible (`stage3.warm_start.solve_warm`). Two: on the five failures of the v12
+#: leave-one-out (each from its closest source), the second-closest source gave a feasible
+#: plan in three (28-71 s) and failed in two (118 and 528 s) (`docs/benchmark/warm_start.md`);
+#: each try that fails costs up to a polish's caps (~500-770 s on the stairs).
+WARM_CANDIDATES = 2
 
 
 def assign_warm_starts(
@@ -327,7 +328,7 @@ def assign_warm_starts(
     warm_only: bool = False,
     candidates: int = WARM_CANDIDATES,
 ) -> list[JobSpec]:
-    """``specs``, each to start from the ``candidates`` closest (initial base x, y)
+    """``specs``, each to start from one of the ``candidates`` closest (initial base x, y)
     feasible plans of ``dataset`` of its testbed, sequence and knee style at other spawns
     (more than 1 mm away: a plan is never its own start), closest first, with
     `JobSpec.warm_only` set to ``warm_only``. `CwbpError` naming the job when there is

@@ -6,11 +6,11 @@ from every spawn (`testbed.stage3_phases`), and the knot grid is the same. So a 
 a spawn a few centimetres away is nearly a plan from this one. `retarget_states` moves it
 there, knot by knot, with a damped least-squares step of the posture that moves every
 held contact frame by the change of its target (a swing frame by that change interpolated
-in time between the knots that hold it). `solve_warm` retargets each of a few nearby
-source plans so, closes their dynamics gaps (`gap_closure`), keeps the one the
-independent check finds closest to feasible, polishes it (`polish`) when the check still
-rejects it by a little, and closes it again: the same finishing steps a plan from scratch
-ends with, without its two passes. A warm start that ends infeasible is planned from scratch too
+in time between the knots that hold it). `warm_attempt` then closes the result's dynamics
+gaps (`gap_closure`), polishes it (`polish`) when the independent check still rejects it
+by a little, and closes it again: the same finishing steps a plan from scratch ends with,
+without its two passes. `solve_warm` tries a few nearby sources so, closest first, until
+one ends feasible. A warm start that ends infeasible is planned from scratch too
 (`pipeline.plan`), so it loses no plan the two passes find (up to their wall-clock caps).
 """
 
@@ -180,34 +180,22 @@ def warm_start_result(
     return guess, report
 
 
-def closest_start(
+def warm_attempt(
     ctx: RobotContext,
-    cfg: Stage3Config,
     problem: Stage3Problem,
-    candidates: list[tuple[Plan, tuple[Stage3Phase, ...]]],
-) -> tuple[Stage3Result, FeasibilityReport, int]:
-    """Of the source plans ``candidates`` (each with its contact phases), the one whose
-    retargeted guess (`warm_start_result`) the independent check finds closest to
-    feasible (`feasibility.violation`) after its gap closure (`gap_closure.close_plan`),
-    the first on a tie, and none tried after one the check accepts: the closed guess, its
-    check and its index. Each other candidate tried leaves a rejected pass
-    "warm_candidate{index}". The closure, not the guess, decides:
-    the guesses' defects differ by 2x where the closed plans' violations differ by 100x,
-    and a closed guess the check accepts needs no polish (`docs/benchmark/warm_start.md`)."""
-    if not candidates:
-        raise CwbpError("warm start: no source plan to start from")
-    best, tried = None, 0
-    for i, (source, phases) in enumerate(candidates):
-        guess, report = warm_start_result(ctx, cfg, problem, source, phases)
-        closed, report = close_plan(ctx, problem, cfg, guess, report)
-        tried += 1
-        if best is None or violation(report) < violation(best[1]):
-            best = (closed, report, i)
-        if report.feasible:
-            break
-    closed, report, kept = best
-    others = {f"warm_candidate{i}": PassStats(rejected=True) for i in range(tried) if i != kept}
-    return dataclasses.replace(closed, passes={**closed.passes, **others}), report, kept
+    cfg: Stage3Config,
+    source: Plan,
+    source_phases: tuple[Stage3Phase, ...],
+) -> tuple[Stage3Result, FeasibilityReport]:
+    """Stage 3 from one source plan: its retargeted guess (`warm_start_result`), the gap
+    closure, the polish when the check still rejects it by a little
+    (`polish.wants_polish`), the closure again. The plan and its independent check."""
+    guess, report = warm_start_result(ctx, cfg, problem, source, source_phases)
+    result, report = close_plan(ctx, problem, cfg, guess, report)
+    if wants_polish(report, cfg):
+        result, report = polish_plan(ctx, problem, cfg, result, report)
+        result, report = close_plan(ctx, problem, cfg, result, report)
+    return result, report
 
 
 def solve_warm(
@@ -216,12 +204,25 @@ def solve_warm(
     cfg: Stage3Config,
     candidates: list[tuple[Plan, tuple[Stage3Phase, ...]]],
 ) -> tuple[Stage3Result, FeasibilityReport]:
-    """Stage 3 from the source plans ``candidates`` (each with its contact phases): the
-    closest to feasible of their closed guesses (`closest_start`), the polish when the
-    check still rejects it by a little (`polish.wants_polish`), the gap closure again.
-    Returns the plan and its independent check."""
-    result, report, _ = closest_start(ctx, cfg, problem, candidates)
-    if wants_polish(report, cfg):
-        result, report = polish_plan(ctx, problem, cfg, result, report)
-        result, report = close_plan(ctx, problem, cfg, result, report)
-    return result, report
+    """Stage 3 from the source plans ``candidates`` (each with its contact phases, closest
+    first), one `warm_attempt` after another until the check accepts one: which nearby
+    plan the retargeting and polish can finish is not which is closest (on the v12
+    leave-one-out's five failures the second-closest source gave three feasible plans),
+    nor which closes best (`docs/benchmark/warm_start.md`). Returns the attempt closest to
+    feasible (`feasibility.violation`; the earlier on a tie) and its check; each other
+    attempt's passes are kept too, renamed "candidate{i}_{pass}" and marked rejected."""
+    if not candidates:
+        raise CwbpError("warm start: no source plan to start from")
+    attempts = []
+    for source, phases in candidates:
+        attempts.append(warm_attempt(ctx, problem, cfg, source, phases))
+        if attempts[-1][1].feasible:
+            break
+    kept = min(range(len(attempts)), key=lambda i: (violation(attempts[i][1]), i))
+    result, report = attempts[kept]
+    passes = dict(result.passes)
+    for i, (other, _) in enumerate(attempts):
+        if i != kept:
+            for name, st in other.passes.items():
+                passes[f"candidate{i}_{name}"] = dataclasses.replace(st, rejected=True)
+    return dataclasses.replace(result, passes=passes), report

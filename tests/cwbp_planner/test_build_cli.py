@@ -270,7 +270,7 @@ def test_build_dataset_warm_start_names_each_jobs_closest_source(tmp_path: Path,
     spawn (the plug-in decides what to do with it); the ids are new jobs."""
     import numpy as np
 
-    from cwbp_planner.build.jobs import split_warm_start
+    from cwbp_planner.build.jobs import WARM_CANDIDATES, split_warm_start
 
     src = build(tmp_path, "src", 6)
     warm = build(tmp_path, "warm", 2, "--sample-seed", "1", "--warm-start", str(src))
@@ -286,8 +286,8 @@ def test_build_dataset_warm_start_names_each_jobs_closest_source(tmp_path: Path,
             if (q.sequence, q.knee_style) == (p.sequence, p.knee_style) and q.feasibility.feasible
         ]
         dist = {q.job_id: np.linalg.norm(q.initial_base_xy - p.initial_base_xy) for q in pool}
-        want = sorted((d, j) for j, d in dist.items() if d > 1e-3)[:3]
-        assert job_ids == tuple(j for _, j in want)  # the three closest, closest first
+        want = sorted((d, j) for j, d in dist.items() if d > 1e-3)[:WARM_CANDIDATES]
+        assert job_ids == tuple(j for _, j in want)  # the closest, closest first
     with pytest.raises(AssertionError):  # build() asserts the exit status 0
         build(tmp_path, "bad", 1, "--warm-start", str(tmp_path / "no-such.h5"))
     assert "no-such.h5: no such dataset file" in capsys.readouterr().err

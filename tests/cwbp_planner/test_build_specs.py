@@ -150,9 +150,11 @@ def test_warm_starts_take_the_closest_plan_at_another_spawn(tmp_path: Path) -> N
     dist = {p.job_id: np.linalg.norm(p.initial_base_xy - mine.initial_base_xy) for p in plans}
     others = sorted((d, j) for j, d in dist.items() if j != mine.job_id)
     assert job_id == others[0][1]
-    # The default: the three closest, closest first.
+    # The default: the WARM_CANDIDATES closest, closest first.
+    from cwbp_planner.build.jobs import WARM_CANDIDATES
+
     (got,) = assign_warm_starts([spec], "cwbp-g1-v11")
-    assert split_warm_start(got.warm_start)[1] == tuple(j for _, j in others[:3])
+    assert split_warm_start(got.warm_start)[1] == tuple(j for _, j in others[:WARM_CANDIDATES])
     with pytest.raises(CwbpError, match="candidates must be >= 1"):
         assign_warm_starts([spec], "cwbp-g1-v11", candidates=0)
     other = dataclasses.replace(spec, knee_style="no-such-style")

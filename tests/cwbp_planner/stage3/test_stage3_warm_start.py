@@ -233,29 +233,44 @@ def test_the_guess_forces_are_crocoddyls_contact_forces(setting):
         np.testing.assert_allclose(guess.forces[f], w, atol=1e-6 * np.abs(w).max(), err_msg=f)
 
 
-def test_the_start_is_the_candidate_closest_to_feasible_after_its_closure(setting):
-    """Of two sources, the far one listed first, the closed guess of the near one (6 mm
-    away, which the closure alone makes feasible) is kept; the other is a rejected
-    "warm_candidate0". A feasible closed guess ends the search: a third is never tried."""
-    from cwbp_planner.pipeline.baselines import build_guide
-    from cwbp_planner.pipeline.config import pipeline_config
-    from cwbp_planner.pipeline.plan import stage3_setup
-    from cwbp_planner.stage3.feasibility import check_result
-    from cwbp_planner.stage3.warm_start import closest_start
+def test_sources_are_tried_closest_first_until_one_ends_feasible(monkeypatch):
+    """`solve_warm`'s policy, attempts replaced by fakes of given defects: it stops at the
+    first feasible attempt, keeps the closest to feasible when none is, and records every
+    other attempt's passes as rejected "candidate{i}_" passes."""
+    from cwbp_planner.stage3 import warm_start
+
+    defects = []
+
+    def fake_attempt(ctx, problem, cfg, source, phases):
+        defects.append(source)
+        return _attempt(source, "warm_start", "polish")
+
+    monkeypatch.setattr(warm_start, "warm_attempt", fake_attempt)
+    result, report = warm_start.solve_warm(None, None, None, [(5e-2, ()), (5e-4, ()), (1.0, ())])
+    assert defects == [5e-2, 5e-4]  # the third source is never tried
+    assert report.feasible and result.xs[0, 0] == 5e-4
+    assert result.passes["candidate0_polish"].rejected and not result.passes["polish"].rejected
+    assert not any(k.startswith("candidate1_") for k in result.passes)
+    defects.clear()
+    result, report = warm_start.solve_warm(None, None, None, [(5e-2, ()), (2e-2, ()), (2e-2, ())])
+    assert defects == [5e-2, 2e-2, 2e-2] and result.xs[0, 0] == 2e-2  # the earlier of a tie
+    assert {k for k in result.passes if k.startswith("candidate")} == {
+        "candidate0_warm_start", "candidate0_polish", "candidate2_warm_start", "candidate2_polish"
+    }  # fmt: skip
+    with pytest.raises(CwbpError, match="no source plan"):
+        warm_start.solve_warm(None, None, None, [])
+
+
+def test_a_feasible_first_source_is_the_plan(setting):
+    """From the plan 6 mm away, listed before the farthest one: feasible, and the farther
+    source is never tried."""
+    from cwbp_planner.pipeline.plan import plan
 
     tb, seq, plans, _ = setting
     by_id = {p.job_id: p for p in plans}
     near, target = by_id["c61119c10eb2bcb1"], by_id["68970a8fa225f4a9"]
     far = max(plans, key=lambda p: np.linalg.norm(p.initial_base_xy - target.initial_base_xy))
-    cfg = pipeline_config("full", tb.name)
-    xy = target.initial_base_xy
-    ctx, _, problem = stage3_setup(tb, seq, xy, cfg, build_guide(tb, seq, xy, cfg))
-    cands = [(p, stage3_inputs(tb, seq, p.initial_base_xy)[1]) for p in (far, near, far)]
-    result, report, kept = closest_start(ctx, cfg.stage3, problem, cands)
-    assert kept == 1 and report.feasible, report.reason
-    assert result.passes["warm_candidate0"].rejected and "warm_candidate2" not in result.passes
-    assert not result.passes["warm_start"].rejected
-    again = check_result(ctx, problem, result, cfg.stage3)  # the report is the plan's own
-    assert again.feasible and again.dynamics_defect == pytest.approx(report.dynamics_defect)
-    with pytest.raises(CwbpError, match="no source plan"):
-        closest_start(ctx, cfg.stage3, problem, [])
+    r = plan(tb, seq, target.initial_base_xy, warm_start=[near, far])
+    assert r.report.feasible, r.report.reason
+    assert json.loads(r.plan.job_spec)["warm_start"] == f"#{near.job_id},{far.job_id}"
+    assert not any(k.startswith("stage3_candidate") for k in r.plan.solver_iterations)
