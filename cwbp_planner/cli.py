@@ -99,9 +99,10 @@ def _build_dataset_arguments(p: argparse.ArgumentParser) -> None:
         "--warm-start",
         default=None,
         metavar="DATASET",
-        help="start each job's Stage 3 from the closest feasible plan of its sequence in "
-        "DATASET at another spawn, retargeted to its own, in place of the two passes (the "
-        "job spec records it); DATASET is a registry name or a path every worker can read",
+        help="start each job's Stage 3 from the closest feasible plans of its sequence in "
+        "DATASET at other spawns (--warm-candidates), retargeted to its own, in place of the "
+        "two passes (the job spec records them); DATASET is a registry name or a path every "
+        "worker can read",
     )
     p.add_argument(
         "--warm-candidates",
