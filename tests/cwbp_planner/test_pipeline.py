@@ -61,7 +61,7 @@ def test_job_config_round_trips_and_unknown_keys_are_refused(monkeypatch):
     target = [t for t in registry_targets() if t.sequence == "hole_step_over"]
     (spec,) = expand_jobs(target, trials=1, planner_config=d)
     seen = {}
-    monkeypatch.setattr(job, "plan", lambda *a, spec=None: seen.update(cfg=a[4], spec=spec))
+    monkeypatch.setattr(job, "plan", lambda *a, spec=None, **kw: seen.update(cfg=a[4], spec=spec))
     with pytest.raises(AttributeError):  # the fake plan returns None: no `.plan`
         job.run_job(spec)
     assert seen["cfg"].stage3.max_iter_pass1 == 7 and seen["spec"] is spec
