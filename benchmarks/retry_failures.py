@@ -8,7 +8,7 @@ and prints each re-planned job's verdict and time [s]; then
 ``cwbp-planner benchmark --from-dataset OUT`` is its Table I row.
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/retry_failures.py out/v13/warm_v12.h5 \\
-        out/v13/retry2.h5 --candidates 2 --workers 2
+        out/v13/retry2.h5 --candidates 2 --workers 2 [--fallback]
 """
 
 from __future__ import annotations
@@ -25,13 +25,15 @@ from cwbp_planner.build.jobs import JobSpec, assign_warm_starts, split_warm_star
 from cwbp_planner.pipeline.job import run_job
 
 
-def replan(job_spec: str, candidates: int) -> tuple[Plan, float]:
+def replan(job_spec: str, candidates: int, fallback: bool) -> tuple[Plan, float]:
     """The stored job ``job_spec`` with its sources re-assigned (``candidates`` closest
-    in the same source dataset), planned: the stamped plan and its wall time [s]."""
+    in the same source dataset) and, with ``fallback``, the fallback to the two passes
+    (else as the stored job had it), planned: the stamped plan and its wall time [s]."""
     spec = JobSpec.from_json(job_spec)
     dataset, _ = split_warm_start(spec.warm_start)
     bare = dataclasses.replace(spec, warm_start="", warm_only=False)
-    (new,) = assign_warm_starts([bare], dataset, warm_only=spec.warm_only, candidates=candidates)
+    only = spec.warm_only and not fallback
+    (new,) = assign_warm_starts([bare], dataset, warm_only=only, candidates=candidates)
     t0 = time.perf_counter()
     plan = run_job(new)
     return stamp(plan, new), time.perf_counter() - t0
@@ -43,6 +45,12 @@ def main() -> None:
     ap.add_argument("out", help="the dataset to write")
     ap.add_argument("--candidates", type=int, default=2, help="sources per re-planned job")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument(
+        "--fallback",
+        action="store_true",
+        help="plan a job its sources leave infeasible from scratch as well (the default of "
+        "build-dataset --warm-start), also where the stored job was --warm-only",
+    )
     a = ap.parse_args()
     plans = list(iter_plans(a.build))
     redo = [
@@ -53,7 +61,7 @@ def main() -> None:
     print(f"{a.build}: {len(plans)} plans, {len(redo)} infeasible warm-started to re-plan")
     new = []
     with ProcessPoolExecutor(a.workers) as pool:
-        futures = [(p, pool.submit(replan, p.job_spec, a.candidates)) for p in redo]
+        futures = [(p, pool.submit(replan, p.job_spec, a.candidates, a.fallback)) for p in redo]
         for old, fut in futures:
             plan, wall = fut.result()
             new.append(plan)
