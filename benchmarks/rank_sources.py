@@ -16,7 +16,7 @@ import numpy as np
 
 from cwbp_gym.dataset import iter_plans, load_dataset
 from cwbp_gym.registry import load_sequence, load_testbed
-from cwbp_planner.build.jobs import JobSpec, split_warm_start
+from cwbp_planner.build.jobs import JobSpec, reassign_warm_start, split_warm_start
 from cwbp_planner.pipeline.baselines import build_guide
 from cwbp_planner.pipeline.config import PipelineConfig
 from cwbp_planner.pipeline.plan import stage3_inputs, stage3_setup
@@ -31,28 +31,21 @@ def main() -> None:
     ap.add_argument("k", type=int, help="sources per job, closest first")
     ap.add_argument("job_ids", nargs="+")
     a = ap.parse_args()
-    sources: dict[str, tuple] = {}
+    sources: dict[str, dict] = {}
     for p in iter_plans(a.dataset, a.job_ids):
         spec = JobSpec.from_json(p.job_spec)
         cfg = PipelineConfig.from_dict(json.loads(spec.planner_config))
         tb, seq = load_testbed(spec.testbed), load_sequence(spec.sequence)
         xy = np.asarray(spec.initial_base_xy)
-        src_ds, _ = split_warm_start(spec.warm_start)
+        src_ds, ids = split_warm_start(reassign_warm_start(spec, candidates=a.k).warm_start)
         if src_ds not in sources:
-            sources[src_ds] = load_dataset(src_ds).plans
-        pool = [
-            q
-            for q in sources[src_ds]
-            if (q.sequence, q.knee_style) == (spec.sequence, spec.knee_style)
-            and q.tau is not None
-            and np.linalg.norm(q.initial_base_xy - xy) > 1e-3
-        ]
-        pool.sort(key=lambda q: np.linalg.norm(q.initial_base_xy - xy))
+            sources[src_ds] = {q.job_id: q for q in load_dataset(src_ds).plans}
+        pool = [sources[src_ds][j] for j in ids]  # the k closest, closest first
         guide = build_guide(tb, seq, xy, cfg)
         ctx, _, problem = stage3_setup(tb, seq, xy, cfg, guide)
         verdict = "feasible" if p.feasibility.feasible else "infeasible"
         print(f"{p.job_id} {spec.sequence}: stored {verdict}, {p.total_solve_time:.0f} s")
-        for rank, src in enumerate(pool[: a.k]):
+        for rank, src in enumerate(pool):
             t0 = time.perf_counter()
             _, phases, _ = stage3_inputs(tb, seq, src.initial_base_xy)
             guess, rep = warm_start_result(ctx, cfg.stage3, problem, src, phases)

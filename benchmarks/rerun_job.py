@@ -14,7 +14,7 @@ import dataclasses
 import time
 
 from cwbp_gym.dataset import iter_plans
-from cwbp_planner.build.jobs import JobSpec, assign_warm_starts, split_warm_start, warm_start_ref
+from cwbp_planner.build.jobs import JobSpec, reassign_warm_start, split_warm_start, warm_start_ref
 from cwbp_planner.pipeline.job import run_job
 
 
@@ -33,10 +33,8 @@ def main() -> None:
     stored = next(iter_plans(a.dataset, [a.job_id]))
     spec = JobSpec.from_json(stored.job_spec)
     if a.source_rank is not None:
-        dataset, _ = split_warm_start(spec.warm_start)
-        bare = dataclasses.replace(spec, warm_start="", warm_only=False)
-        (ranked,) = assign_warm_starts([bare], dataset, candidates=a.source_rank + 1)
-        ids = split_warm_start(ranked.warm_start)[1]
+        ranked = reassign_warm_start(spec, candidates=a.source_rank + 1)
+        dataset, ids = split_warm_start(ranked.warm_start)
         spec = dataclasses.replace(spec, warm_start=warm_start_ref(dataset, ids[a.source_rank]))
     t0 = time.perf_counter()
     plan = run_job(spec)

@@ -14,14 +14,13 @@ and prints each re-planned job's verdict and time [s]; then
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import time
 from concurrent.futures import ProcessPoolExecutor
 
 from cwbp_gym.dataset import Plan, iter_plans, read_failures, read_meta
 from cwbp_gym.dataset.writer import DatasetWriter
-from cwbp_planner.build.jobs import JobSpec, assign_warm_starts, split_warm_start, stamp
+from cwbp_planner.build.jobs import JobSpec, reassign_warm_start, stamp
 from cwbp_planner.pipeline.job import run_job
 
 
@@ -30,10 +29,7 @@ def replan(job_spec: str, candidates: int, fallback: bool) -> tuple[Plan, float]
     in the same source dataset) and, with ``fallback``, the fallback to the two passes
     (else as the stored job had it), planned: the stamped plan and its wall time [s]."""
     spec = JobSpec.from_json(job_spec)
-    dataset, _ = split_warm_start(spec.warm_start)
-    bare = dataclasses.replace(spec, warm_start="", warm_only=False)
-    only = spec.warm_only and not fallback
-    (new,) = assign_warm_starts([bare], dataset, warm_only=only, candidates=candidates)
+    new = reassign_warm_start(spec, candidates=candidates, warm_only=False if fallback else None)
     t0 = time.perf_counter()
     plan = run_job(new)
     return stamp(plan, new), time.perf_counter() - t0

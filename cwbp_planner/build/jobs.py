@@ -98,9 +98,9 @@ class JobSpec:
     planner_config: str  # canonical JSON of the planner configuration
     testbed_hash: str
     sequence_hash: str
-    #: The plan this job starts from, ``DATASET#JOB_ID`` (a registry name or a path, then
-    #: a plan of it), or "" to plan from scratch. Left out of the JSON when "", so a
-    #: job from scratch keeps the id it had before the field existed.
+    #: The plans this job may start from, ``DATASET#JOB_ID[,JOB_ID...]`` (a registry
+    #: name or a path, then plans of it, tried in that order), or "" to plan from
+    #: scratch. Left out of the JSON when "", so a job from scratch keeps its id.
     warm_start: str = ""
     #: Plan only from ``warm_start``: a plan it leaves infeasible is stored as it is, not
     #: planned from scratch as well (what the warm start alone achieves, in its time).
@@ -357,6 +357,18 @@ def assign_warm_starts(
         ref = warm_start_ref(dataset, [p.job_id for p in pool[:candidates]])
         out.append(dataclasses.replace(spec, warm_start=ref, warm_only=warm_only))
     return out
+
+
+def reassign_warm_start(
+    spec: JobSpec, *, candidates: int = WARM_CANDIDATES, warm_only: bool | None = None
+) -> JobSpec:
+    """A warm-started ``spec`` with its sources assigned again from the same dataset
+    (`assign_warm_starts`: the ``candidates`` closest), ``warm_only`` as given or as the
+    spec had it: the job with more or fewer sources."""
+    dataset, _ = split_warm_start(spec.warm_start)
+    bare = dataclasses.replace(spec, warm_start="", warm_only=False)
+    only = spec.warm_only if warm_only is None else warm_only
+    return assign_warm_starts([bare], dataset, warm_only=only, candidates=candidates)[0]
 
 
 def stamp(plan: Plan, spec: JobSpec) -> Plan:

@@ -74,10 +74,10 @@ def plan(
     (with the testbed's own settings, `config.TESTBED_SETTINGS`). ``spec``: the job spec
     it runs for (default: `job_spec` of the arguments), which gives the plan its id and
     provenance. ``warm_start``: a plan of the same sequence from another spawn, or a few
-    (closest first); Stage 3 then starts from the one whose retargeted, gap-closed guess
-    the check finds closest to feasible (`stage3.warm_start`), in place of its two passes;
-    a plan it leaves infeasible is planned from scratch as well and the closer
-    to feasible of the two kept, unless ``warm_fallback`` is False.
+    (closest first); Stage 3 then starts from each in turn, retargeted to this spawn, until
+    one ends feasible (`stage3.warm_start.solve_warm`), in place of its two passes; a plan
+    they leave infeasible is planned from scratch as well and the closer to feasible of the
+    two kept, unless ``warm_fallback`` is False.
 
     Never raises for an infeasible plan: the `Plan` carries the verdict and its reason."""
     tb = load_testbed(testbed) if isinstance(testbed, str) else testbed

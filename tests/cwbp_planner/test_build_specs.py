@@ -157,6 +157,14 @@ def test_warm_starts_take_the_closest_plan_at_another_spawn(tmp_path: Path) -> N
     assert split_warm_start(got.warm_start)[1] == tuple(j for _, j in others[:WARM_CANDIDATES])
     with pytest.raises(CwbpError, match="candidates must be >= 1"):
         assign_warm_starts([spec], "cwbp-g1-v11", candidates=0)
+    # The same job with fewer sources from the same dataset, warm_only kept or replaced.
+    from cwbp_planner.build.jobs import reassign_warm_start
+
+    only = dataclasses.replace(got, warm_only=True)
+    one = reassign_warm_start(only, candidates=1)
+    assert split_warm_start(one.warm_start) == ("cwbp-g1-v11", (others[0][1],))
+    assert one.warm_only and not reassign_warm_start(only, warm_only=False).warm_only
+    assert reassign_warm_start(one) == dataclasses.replace(got, warm_only=True)
     other = dataclasses.replace(spec, knee_style="no-such-style")
     with pytest.raises(CwbpError, match=r"no feasible dynamic plan.*no-such-style"):
         assign_warm_starts([other], "cwbp-g1-v11")
